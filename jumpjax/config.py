@@ -1,0 +1,78 @@
+"""Simulator configuration: static fields (shapes, modes) apart from traced ones (gains, weights).
+
+``SimConfig`` is hashable and enters ``jax.jit`` as a static argument; changing it recompiles.
+``SimParams`` is a pytree of arrays, so sweeps can ``vmap`` over gains and reward weights.
+Defaults follow the authors' code (reference-implementation.md); paper variants are flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jumpjax.planner import ACTION_RANGES
+from jumpjax.reward import REFERENCE_WEIGHTS
+
+C0_REFERENCE = (-0.01303, 0.00229, 0.25252)  # the reference's hard-coded initial CoM
+PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 10 cm)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static simulator settings."""
+
+    platform_size: tuple[float, float, float] = (0.10, 0.10, 0.01)  # full x, y, z size [m]
+    ik_com_offset: bool = False  # False: the IK treats the CoM as the base origin (reference)
+    costs_on_measured: bool = False  # joint-range / torque costs on measured q, applied tau
+    soft_limits: bool = True  # Gazebo's safety-controller effort envelope (reference §2)
+    solver_iterations: int = 4  # MJX Newton iterations (MuJoCo C keeps the MJCF's 100)
+    ls_iterations: int = 4  # MJX line-search iterations
+    float64: bool = True  # MJX in float64 (needs jax_enable_x64); float32 diverges on some jumps
+    timeout: float = 2.0  # episode timeout after release [s]
+    action_ranges: tuple = ACTION_RANGES
+    c0: tuple[float, float, float] = C0_REFERENCE  # Bezier start and observation
+
+    def __post_init__(self):
+        if len(self.platform_size) != 3 or min(self.platform_size) <= 0:
+            raise ValueError(f"platform_size must be 3 positive lengths, got {self.platform_size}")
+        if self.solver_iterations < 1 or self.ls_iterations < 1:
+            raise ValueError("solver_iterations and ls_iterations must be >= 1")
+        if not self.timeout > 0:
+            raise ValueError(f"timeout must be positive, got {self.timeout}")
+        if len(self.action_ranges) != 5 or any(lo >= hi for lo, hi in self.action_ranges):
+            raise ValueError(f"action_ranges must be 5 (lo, hi) pairs with lo < hi, got {self.action_ranges}")
+        if len(self.c0) != 3:
+            raise ValueError(f"c0 must have 3 coordinates, got {self.c0}")
+
+    @property
+    def max_steps(self) -> int:
+        return int(round(self.timeout / 0.001)) + 2
+
+
+@struct.dataclass
+class SimParams:
+    """Traced simulator parameters (controller and reward)."""
+
+    kp: jnp.ndarray = 10.0  # leg PD stiffness [Nm/rad]
+    kd: jnp.ndarray = 0.2  # leg PD damping [Nm s/rad]
+    tau_max: jnp.ndarray = 8.0  # torque limit [Nm]
+    weights: jnp.ndarray = REFERENCE_WEIGHTS  # the nine penalty weights w_0..w_8
+    mu: jnp.ndarray = 0.8  # friction coefficient assumed by the reward
+    touchdown_force: jnp.ndarray = 1.0  # contact-force norm that counts as touchdown [N]
+    apex_foot_z: jnp.ndarray = 0.017  # the foot counts as airborne above this height [m]
+    singular_distance: jnp.ndarray = 0.32  # foot-base distance that interrupts the thrust [m]
+    landing_k: jnp.ndarray = 50.0
+    landing_eps: jnp.ndarray = 1e-15
+    landing_scale: jnp.ndarray = 1000.0
+
+    @staticmethod
+    def default(dtype=None) -> "SimParams":
+        """Reference values as arrays of the default float type."""
+        params = SimParams()
+        return params.replace(**{
+            f.name: jnp.asarray(np.asarray(getattr(params, f.name)), dtype=dtype or jnp.result_type(float))
+            for f in dataclasses.fields(params)
+        })

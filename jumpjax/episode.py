@@ -1,0 +1,209 @@
+"""One GRL jump as per-step bookkeeping, shared by the MJX and the MuJoCo C engines.
+
+An engine calls ``start`` once, then, at every 1 ms step, ``control`` on the current state
+(and the contact force of the last physics step) and, unless the episode has ended, applies
+the torque and steps the physics; ``finish`` turns the final state into a ``JumpRecord``.
+All three are written for one episode and for any array namespace ``xp``; the MJX engine
+vmaps them. The phases follow the reference (§2): time-based lift-off at T_th, apex when the
+foot is above 1.7 cm with the base descending (the platform appears), touchdown at the first
+contact force above 1 N after apex, timeout 2 s after release, singularity during thrust.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from jumpjax import controller, kinematics, planner, reward
+from jumpjax.config import SimConfig, SimParams
+
+DT = 0.001  # control and physics period [s]
+
+
+class Robot(NamedTuple):
+    """Constants of the robot that the episode logic needs (numpy, shared by both engines)."""
+
+    geometry: kinematics.LegGeometry
+    q0_leg: np.ndarray  # nominal leg configuration (reference q_0)
+    joint_range: np.ndarray  # (3, 2) URDF position limits of the leg joints
+    platform_half_height: float
+    cfg: SimConfig
+
+
+class EpisodeState(NamedTuple):
+    step: object  # physics steps simulated so far
+    lifted: object
+    apex: object
+    done: object
+    aborted: object  # apex below the target: no motion at all
+    singular: object
+    touchdown: object
+    timeout: object
+    ik_clipped: object
+    nonfinite: object
+    c_lo: object  # actual CoM at lift-off (or at the end if it never lifted off)
+    cd_lo: object
+    c_end: object  # CoM at the end of the episode (latest finite value while running)
+    running: object  # (4,) unilateral, friction, joint range, torque costs summed over thrust
+
+
+class JumpRecord(NamedTuple):
+    """The outcome of one jump (every field finite, whatever the input)."""
+
+    c_end: object  # CoM at touchdown / timeout / interruption
+    c_lo_actual: object
+    cd_lo_actual: object
+    c_lo_cmd: object
+    cd_lo_cmd: object
+    costs: object  # (9,) unweighted, in reward.COST_NAMES order
+    landing: object  # R_lt
+    reward: object
+    distance: object  # ||c_end - c_tg||
+    aborted: object
+    singular: object
+    touchdown: object
+    timeout: object
+    ik_clipped: object
+    nonfinite: object
+    steps: object
+
+
+def _finite(xp, *arrays):
+    ok = True
+    for a in arrays:
+        ok = ok & xp.all(xp.isfinite(a))
+    return ok
+
+
+def start(xp, robot: Robot, action, target, qpos, qvel):
+    """Sanitises the inputs, plans the thrust and runs the ballistic feasibility check."""
+    dtype = qpos.dtype
+    c0 = xp.asarray(robot.cfg.c0, dtype=dtype)
+    finite_input = _finite(xp, action, target)
+    action = xp.where(finite_input, xp.clip(xp.nan_to_num(action), -1.0, 1.0), 0.0)
+    target = xp.where(finite_input, xp.nan_to_num(target), c0)
+    plan = planner.make_plan(xp, action, target, c0, robot.cfg.action_ranges)
+    reachable, _ = reward.ballistic_check(xp, plan.c_lo, plan.cd_lo, target, controller.GRAVITY)
+    c_now, cd_now = kinematics.com(xp, robot.geometry, qpos, qvel)
+    false = xp.zeros((), dtype=bool)
+    ep = EpisodeState(
+        step=xp.zeros((), dtype=xp.int32), lifted=false, apex=false,
+        done=~reachable | ~finite_input, aborted=~reachable & finite_input,
+        singular=false, touchdown=false, timeout=false, ik_clipped=false, nonfinite=~finite_input,
+        c_lo=c_now, cd_lo=cd_now, c_end=c_now,
+        running=xp.zeros(4, dtype=dtype),
+    )
+    return plan, target, ep
+
+
+def _thrust_reference(xp, robot: Robot, plan, t, qpos):
+    """Joint references along the Bezier: IK of the CoM curve, velocities through the Jacobian."""
+    geo = robot.geometry
+    c_ref, cd_ref = planner.bezier(xp, plan, t)
+    # the foot stays at the world origin; the reference treats the CoM as the base origin
+    ik = kinematics.inverse_kinematics(xp, geo, -c_ref)
+    if robot.cfg.ik_com_offset:
+        for _ in range(3):  # fixed point: base = c - offset(q)
+            offset, _ = kinematics.com_offset_and_jacobian(xp, geo, ik.q)
+            ik = kinematics.inverse_kinematics(xp, geo, -c_ref + offset)
+    jac = kinematics.foot_jacobian(xp, geo, ik.q)
+    qd_des = kinematics.damped_pinv_apply(xp, jac, -cd_ref)
+    return ik.q, qd_des, ik.clipped
+
+
+def platform_position(xp, robot: Robot, target):
+    """Platform centre that puts its top surface at z_tg - c0_z, under the target."""
+    z_top = target[2] - robot.cfg.c0[2]
+    return xp.stack([target[0], target[1], z_top - robot.platform_half_height])
+
+
+def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState, qpos, qvel, force):
+    """One 1 ms control step: phase bookkeeping, costs and the torque to apply.
+
+    Returns (new episode state, torque, apex_now). Once ``done`` is set the state is frozen.
+    """
+    geo, cfg = robot.geometry, robot.cfg
+    dtype = qpos.dtype
+    t = ep.step.astype(dtype) * DT
+    q, qd = qpos[3:], qvel[3:]
+    finite_state = _finite(xp, qpos, qvel)
+    active = ~ep.done
+    com_p, com_v = kinematics.com(xp, geo, xp.nan_to_num(qpos), xp.nan_to_num(qvel))
+
+    liftoff_now = active & ~ep.lifted & (t > plan.t_thrust)
+    lifted = ep.lifted | liftoff_now
+    thrust = active & ~lifted
+
+    q_ref, qd_ref, clipped = _thrust_reference(xp, robot, plan, t, qpos)
+    tau_ff_thrust = controller.gravity_feedforward(xp, geo, q)
+    q0 = xp.asarray(robot.q0_leg, dtype=dtype)
+    q_des = xp.where(thrust, q_ref, q0)
+    qd_des = xp.where(thrust, qd_ref, 0.0)
+    tau_ff = xp.where(thrust, tau_ff_thrust, 0.0)
+    tau, tau_cmd = controller.pd_torque(xp, params, q, qd, q_des, qd_des, tau_ff, cfg.soft_limits)
+
+    # running costs of the thrust (reference §4, terms 0, 1, 3, 4)
+    lo, hi = robot.joint_range[:, 0], robot.joint_range[:, 1]
+    range_arg = q if cfg.costs_on_measured else q_des
+    torque_arg = tau_cmd if cfg.costs_on_measured else tau_ff
+    step_costs = xp.stack([
+        reward.activation(xp, force[2], 0.0, np.inf),
+        reward.activation(xp, xp.sqrt(force[0] ** 2 + force[1] ** 2) - params.mu * force[2], -np.inf, 0.0),
+        xp.sum(reward.activation(xp, range_arg, lo, hi)),
+        xp.sum(reward.activation(xp, torque_arg, -params.tau_max, params.tau_max)),
+    ])
+    running = ep.running + xp.where(thrust & finite_state, xp.nan_to_num(step_costs), 0.0)
+
+    foot = qpos[:3] + kinematics.foot_position(xp, geo, q)
+    singular_now = thrust & (xp.sqrt(xp.sum((foot - qpos[:3]) ** 2)) > params.singular_distance)
+    apex_now = active & lifted & ~ep.apex & (foot[2] > params.apex_foot_z) & (qvel[2] < 0.0)
+    touchdown_now = active & ep.apex & (xp.sqrt(xp.sum(force**2)) > params.touchdown_force)
+    timeout_now = active & (t > cfg.timeout)
+    nonfinite_now = active & ~finite_state
+    done_now = singular_now | touchdown_now | timeout_now | nonfinite_now
+    keep = active & finite_state
+    new = EpisodeState(
+        step=ep.step + (active & ~done_now).astype(ep.step.dtype),
+        lifted=lifted,
+        apex=ep.apex | (apex_now & ~done_now),
+        done=ep.done | done_now,
+        aborted=ep.aborted,
+        singular=ep.singular | singular_now,
+        touchdown=ep.touchdown | touchdown_now,
+        timeout=ep.timeout | timeout_now,
+        ik_clipped=ep.ik_clipped | (thrust & clipped),
+        nonfinite=ep.nonfinite | nonfinite_now,
+        # tracks the CoM through the thrust and freezes at lift-off
+        c_lo=xp.where((liftoff_now | thrust) & finite_state, com_p, ep.c_lo),
+        cd_lo=xp.where((liftoff_now | thrust) & finite_state, com_v, ep.cd_lo),
+        c_end=xp.where(keep, com_p, ep.c_end),
+        running=running,
+    )
+    tau = xp.where(active & ~done_now & finite_state, tau, 0.0)
+    return new, tau, apex_now & ~done_now
+
+
+def finish(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState) -> JumpRecord:
+    """Cost terms and reward of a finished episode (reward 0 for non-finite episodes)."""
+    _, ballistic = reward.ballistic_check(xp, plan.c_lo, plan.cd_lo, target, controller.GRAVITY)
+    singular_cost = xp.where(ep.singular, 100.0, 0.0)
+    no_touchdown = xp.where(ep.touchdown, 0.0, 100.0)
+    costs = xp.stack([
+        ep.running[0], ep.running[1], singular_cost, ep.running[2], ep.running[3],
+        xp.sqrt(xp.sum((ep.cd_lo - plan.cd_lo) ** 2)),
+        xp.sqrt(xp.sum((ep.c_lo - plan.c_lo) ** 2)),
+        ballistic, no_touchdown,
+    ])
+    distance = xp.sqrt(xp.sum((ep.c_end - target) ** 2))
+    landing = reward.landing_reward(xp, distance, params.landing_k, params.landing_eps, params.landing_scale)
+    total = reward.total_reward(xp, landing, costs, params.weights)
+    valid = ~ep.nonfinite
+    return JumpRecord(
+        c_end=ep.c_end, c_lo_actual=ep.c_lo, cd_lo_actual=ep.cd_lo,
+        c_lo_cmd=plan.c_lo, cd_lo_cmd=plan.cd_lo,
+        costs=xp.where(valid, costs, 0.0), landing=xp.where(valid, landing, 0.0),
+        reward=xp.where(valid, total, 0.0), distance=distance,
+        aborted=ep.aborted, singular=ep.singular, touchdown=ep.touchdown, timeout=ep.timeout,
+        ik_clipped=ep.ik_clipped, nonfinite=ep.nonfinite, steps=ep.step,
+    )

@@ -1,0 +1,175 @@
+"""Closed-form kinematics of the monopod leg, written once for numpy and jax.numpy.
+
+Every function takes the array namespace ``xp`` (``numpy`` or ``jax.numpy``) so that the MJX
+episode and the MuJoCo C reference episode run the very same planner and controller code.
+The constants are read from the compiled MJCF (``LegGeometry.from_model``), never retyped.
+The frame convention is the reference's: world-aligned, the base does not rotate.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class LegGeometry(NamedTuple):
+    """Joint offsets and link inertial data of the leg, in each parent frame."""
+
+    hfe_offset: np.ndarray  # HFE origin in the hip frame (after HAA)
+    kfe_offset: np.ndarray  # KFE origin in the upper-leg frame
+    foot_offset: np.ndarray  # foot origin in the lower-leg frame
+    link_mass: np.ndarray  # (4,) hip assembly, upper leg, lower leg, foot
+    link_com: np.ndarray  # (4, 3) CoM of each link in its own frame
+    base_mass: float  # trunk (rigid with the base)
+    fake_mass: np.ndarray  # (2,) the x and y slider links
+    total_mass: float
+
+    @property
+    def thigh(self) -> float:
+        return float(-self.kfe_offset[2])
+
+    @property
+    def shank(self) -> float:
+        return float(-self.foot_offset[2])
+
+    @property
+    def lateral(self) -> float:
+        """Total y offset of the foot in the hip frame (the HAA lever arm)."""
+        return float(self.hfe_offset[1] + self.kfe_offset[1] + self.foot_offset[1])
+
+    @staticmethod
+    def from_model(model) -> "LegGeometry":
+        """Reads the geometry from a compiled ``mujoco.MjModel`` of ``monopod.xml``."""
+        bid = lambda name: model.body(name).id
+        legs = [bid(n) for n in ("lf_hip_assembly", "lf_upper_leg", "lf_lower_leg", "lf_foot")]
+        if np.any(model.body_pos[legs[0]] != 0):
+            raise ValueError("the HAA joint must sit at the base origin")
+        fakes = [bid("fake_link1"), bid("fake_link2")]
+        return LegGeometry(
+            hfe_offset=model.body_pos[legs[1]].copy(),
+            kfe_offset=model.body_pos[legs[2]].copy(),
+            foot_offset=model.body_pos[legs[3]].copy(),
+            link_mass=model.body_mass[legs].copy(),
+            link_com=model.body_ipos[legs].copy(),
+            base_mass=float(model.body_mass[bid("base_link")]),
+            fake_mass=model.body_mass[fakes].copy(),
+            total_mass=float(model.body_subtreemass[fakes[0]]),
+        )
+
+
+def _cross(xp, a, b):
+    """a x b for 3-vectors (numpy's cross is slow on single vectors)."""
+    return xp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _rot_x(xp, a):
+    c, s = xp.cos(a), xp.sin(a)
+    one, zero = xp.ones_like(a), xp.zeros_like(a)
+    return xp.stack([xp.stack([one, zero, zero]), xp.stack([zero, c, -s]), xp.stack([zero, s, c])])
+
+
+def _rot_y(xp, a):
+    c, s = xp.cos(a), xp.sin(a)
+    one, zero = xp.ones_like(a), xp.zeros_like(a)
+    return xp.stack([xp.stack([c, zero, s]), xp.stack([zero, one, zero]), xp.stack([-s, zero, c])])
+
+
+def _link_frames(xp, geo: LegGeometry, q):
+    """Origins and rotations (base frame) of hip, upper leg, lower leg and foot."""
+    r_hip = _rot_x(xp, q[0])
+    r_upper = r_hip @ _rot_y(xp, q[1])
+    r_lower = r_upper @ _rot_y(xp, q[2])
+    p_hip = xp.zeros(3, dtype=q.dtype)
+    p_upper = r_hip @ geo.hfe_offset
+    p_lower = p_upper + r_upper @ geo.kfe_offset
+    p_foot = p_lower + r_lower @ geo.foot_offset
+    return (p_hip, p_upper, p_lower, p_foot), (r_hip, r_upper, r_lower, r_lower)
+
+
+def foot_position(xp, geo: LegGeometry, q):
+    """Foot origin relative to the base, for leg joints q = (haa, hfe, kfe)."""
+    return _link_frames(xp, geo, q)[0][3]
+
+
+def foot_jacobian(xp, geo: LegGeometry, q):
+    """3x3 world-aligned Jacobian of the foot position with respect to the leg joints."""
+    (_, p_upper, p_lower, p_foot), (r_hip, _, _, _) = _link_frames(xp, geo, q)
+    x_axis = xp.asarray([1.0, 0.0, 0.0], dtype=q.dtype)
+    y_axis = r_hip @ xp.asarray([0.0, 1.0, 0.0], dtype=q.dtype)
+    cols = [_cross(xp, x_axis, p_foot), _cross(xp, y_axis, p_foot - p_upper), _cross(xp, y_axis, p_foot - p_lower)]
+    return xp.stack(cols, axis=1)
+
+
+def com_offset_and_jacobian(xp, geo: LegGeometry, q):
+    """Mass-weighted leg CoM relative to the base (over the total mass) and its Jacobian.
+
+    The trunk sits at the base origin, so it adds nothing here; ``com`` adds the base motion.
+    """
+    origins, rots = _link_frames(xp, geo, q)
+    x_axis = xp.asarray([1.0, 0.0, 0.0], dtype=q.dtype)
+    y_axis = rots[0] @ xp.asarray([0.0, 1.0, 0.0], dtype=q.dtype)
+    zero = xp.zeros(3, dtype=q.dtype)
+    offset = xp.zeros(3, dtype=q.dtype)
+    jac = xp.zeros((3, 3), dtype=q.dtype)
+    for i in range(4):
+        c = origins[i] + rots[i] @ geo.link_com[i]
+        cols = [
+            _cross(xp, x_axis, c),
+            _cross(xp, y_axis, c - origins[1]) if i >= 1 else zero,
+            _cross(xp, y_axis, c - origins[2]) if i >= 2 else zero,
+        ]
+        w = geo.link_mass[i] / geo.total_mass
+        offset = offset + w * c
+        jac = jac + w * xp.stack(cols, axis=1)
+    return offset, jac
+
+
+def com(xp, geo: LegGeometry, qpos, qvel):
+    """Whole-robot CoM position and velocity (world) from qpos/qvel = (x, y, z, haa, hfe, kfe)."""
+    base, q_leg = qpos[:3], qpos[3:]
+    offset, jac = com_offset_and_jacobian(xp, geo, q_leg)
+    m_fake1, m_fake2 = geo.fake_mass
+    mover = (geo.total_mass - m_fake1 - m_fake2) / geo.total_mass
+    # the x slider sits at (x, 0, 0) and the y slider at (x, y, 0)
+    fake = (m_fake1 * xp.stack([base[0], 0 * base[1], 0 * base[2]])
+            + m_fake2 * xp.stack([base[0], base[1], 0 * base[2]])) / geo.total_mass
+    fake_vel = (m_fake1 * xp.stack([qvel[0], 0 * qvel[1], 0 * qvel[2]])
+                + m_fake2 * xp.stack([qvel[0], qvel[1], 0 * qvel[2]])) / geo.total_mass
+    position = mover * base + fake + offset
+    velocity = mover * qvel[:3] + fake_vel + jac @ qvel[3:]
+    return position, velocity
+
+
+class IKResult(NamedTuple):
+    q: object  # leg joint angles
+    clipped: object  # True where the point lay outside the workspace and was projected onto it
+
+
+def inverse_kinematics(xp, geo: LegGeometry, p):
+    """Closed-form IK: leg joints that put the foot at p (base frame), knee-backward branch.
+
+    This is the branch of the reference's numeric IK warm-started at q0 (KFE < 0). Points outside
+    the workspace are projected onto its boundary (straight leg, or the HAA lever-arm cylinder)
+    and flagged, so the result is always finite.
+    """
+    lat, l1, l2 = geo.lateral, geo.thigh, geo.shank
+    ryz2 = p[1] ** 2 + p[2] ** 2
+    too_close = ryz2 < lat**2
+    z_hip = -xp.sqrt(xp.maximum(ryz2 - lat**2, 0.0))
+    q_haa = xp.arctan2(p[2], p[1]) - xp.arctan2(z_hip, lat)
+    x_hip = p[0]
+    reach2 = x_hip**2 + z_hip**2
+    cos_knee = (reach2 - l1**2 - l2**2) / (2 * l1 * l2)
+    too_far = cos_knee > 1.0
+    q_kfe = -xp.arccos(xp.clip(cos_knee, -1.0, 1.0))
+    foot_angle = xp.arctan2(-x_hip, -z_hip)
+    q_hfe = foot_angle - xp.arctan2(l2 * xp.sin(q_kfe), l1 + l2 * xp.cos(q_kfe))
+    q_haa = (q_haa + np.pi) % (2 * np.pi) - np.pi
+    return IKResult(xp.stack([q_haa, q_hfe, q_kfe]), too_close | too_far)
+
+
+def damped_pinv_apply(xp, jac, v, damping=1e-6):
+    """J^T (J J^T + damping I)^-1 v: the pseudo-inverse, finite at the straight-leg singularity."""
+    jjt = jac @ jac.T + damping * xp.eye(3, dtype=jac.dtype)
+    return jac.T @ xp.linalg.solve(jjt, v)

@@ -1,0 +1,96 @@
+"""The monopod model: MJCF loading, the settled initial state, and the MJX model for speed.
+
+The MuJoCo C model keeps the MJCF's accurate solver settings (Newton, 100 iterations); the
+MJX model copies it with the few-iteration settings of ``SimConfig``. The reference's 0.2 s
+freeze phase (base held by a PD, leg held at q0) is simulated once, here, in MuJoCo C, and its
+final state starts every episode of both engines.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from jumpjax.config import SimConfig
+from jumpjax.episode import Robot
+from jumpjax.kinematics import LegGeometry, com
+
+MJCF_PATH = str(resources.files("jumpjax") / "assets" / "monopod.xml")
+Q0 = np.array([0.0, 0.0, 0.25, -0.24010055, 0.70927762, -1.41852924])  # reference q_0
+FREEZE_TIME = 0.2  # reference startTrust [s]
+FREEZE_BASE_KP, FREEZE_BASE_KD = 100.0, 10.0
+FREEZE_LEG_KP, FREEZE_LEG_KD = 10.0, 0.2
+LEG_JOINTS = ("lf_haa_joint", "lf_hfe_joint", "lf_kfe_joint")
+
+
+class Monopod:
+    """MuJoCo C model, its settled initial state and the constants of the episode logic."""
+
+    def __init__(self, cfg: SimConfig = SimConfig()):
+        self.cfg = cfg
+        self.model = mujoco.MjModel.from_xml_path(MJCF_PATH)
+        platform = self.model.geom("platform").id
+        self.model.geom_size[platform] = np.asarray(cfg.platform_size) / 2
+        self.geometry = LegGeometry.from_model(self.model)
+        self.foot_radius = float(self.model.geom_size[self.model.geom("foot").id, 0])
+        self.robot = Robot(
+            geometry=self.geometry,
+            q0_leg=Q0[3:].copy(),
+            joint_range=np.array([self.model.joint(j).range for j in LEG_JOINTS]),
+            platform_half_height=cfg.platform_size[2] / 2,
+            cfg=cfg,
+        )
+        self.hidden_platform = np.asarray(cfg.c0) - np.array([0.0, 0.0, 0.3])
+        self.initial_data = self._settle()
+        self.c0, self.cd0 = com(np, self.geometry, self.initial_data.qpos, self.initial_data.qvel)
+
+    def new_data(self) -> mujoco.MjData:
+        """A fresh copy of the settled state at release."""
+        return _copy_data(self.model, self.initial_data)
+
+    def _settle(self) -> mujoco.MjData:
+        """The reference freeze phase, started with the foot just touching the ground.
+
+        (The reference resets the base to z = 0.25, which buries the 16 mm foot sphere; starting
+        it one radius higher avoids that artificial impact.) The base PD pulls towards q_0 with
+        the weight as feed-forward; the leg PD holds q_0.
+        """
+        m, d = self.model, mujoco.MjData(self.model)
+        d.qpos[:] = Q0
+        d.qpos[2] += self.foot_radius
+        d.mocap_pos[0] = self.hidden_platform
+        weight = self.geometry.total_mass * 9.81
+        for _ in range(int(round(FREEZE_TIME / m.opt.timestep))):
+            mujoco.mj_step1(m, d)
+            d.qfrc_applied[:3] = FREEZE_BASE_KP * (Q0[:3] - d.qpos[:3]) - FREEZE_BASE_KD * d.qvel[:3]
+            d.qfrc_applied[2] += weight
+            d.ctrl[:] = FREEZE_LEG_KP * (Q0[3:] - d.qpos[3:]) - FREEZE_LEG_KD * d.qvel[3:]
+            mujoco.mj_step2(m, d)
+        d.qfrc_applied[:] = 0.0
+        d.time = 0.0
+        return d
+
+    def mjx_model(self):
+        """The MJX model with the fast solver settings of ``cfg``."""
+        from mujoco import mjx
+
+        fast = copy.copy(self.model)  # MjModel copies are deep
+        fast.opt.iterations = self.cfg.solver_iterations
+        fast.opt.ls_iterations = self.cfg.ls_iterations
+        return mjx.put_model(fast)
+
+
+def _copy_data(model, data):
+    new = mujoco.MjData(model)
+    mujoco.mj_copyData(new, model, data)
+    return new
+
+
+@functools.lru_cache(maxsize=8)
+def load(cfg: SimConfig = SimConfig()) -> Monopod:
+    """A cached ``Monopod`` per configuration (the freeze is simulated once)."""
+    return Monopod(cfg)

@@ -1,0 +1,52 @@
+"""The same jumps in MuJoCo C (``mujoco.mj_step``), one at a time: the fidelity reference.
+
+It runs the very episode logic of the MJX engine (``episode`` with ``xp=numpy``) on the MJCF's
+accurate solver settings, so any difference from MJX is the physics, not the controller.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from jumpjax import episode
+from jumpjax.config import SimConfig, SimParams
+from jumpjax.model import load
+
+
+def _numpy_params(params: SimParams) -> SimParams:
+    return SimParams(**{k: np.asarray(v, dtype=np.float64) for k, v in vars(params).items()})
+
+
+def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
+    """One jump in MuJoCo C; returns a record with numpy fields."""
+    robot, model = monopod.robot, monopod.model
+    data = monopod.new_data()
+    target = np.asarray(target, dtype=np.float64)
+    action = np.asarray(action, dtype=np.float64)
+    plan, target, ep = episode.start(np, robot, action, target, data.qpos.copy(), data.qvel.copy())
+    platform = episode.platform_position(np, robot, target)
+    for _ in range(robot.cfg.max_steps):
+        if ep.done:
+            break
+        force = data.qfrc_constraint[:3].copy()  # net contact force, as in the MJX engine
+        ep, tau, apex_now = episode.control(np, robot, params, plan, target, ep,
+                                            data.qpos.copy(), data.qvel.copy(), force)
+        if ep.done:
+            break
+        if apex_now:
+            data.mocap_pos[0] = platform
+        data.ctrl[:] = tau
+        mujoco.mj_step(model, data)
+    return episode.finish(np, robot, params, plan, target, ep)
+
+
+def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig()) -> episode.JumpRecord:
+    """Jumps one after another; returns the records stacked like the MJX engine's."""
+    targets, actions = np.asarray(targets, dtype=np.float64), np.asarray(actions, dtype=np.float64)
+    if targets.ndim != 2 or targets.shape[1] != 3 or actions.shape != (targets.shape[0], 5):
+        raise ValueError(f"expected targets (B, 3) and actions (B, 5), got {targets.shape} and {actions.shape}")
+    monopod = load(cfg)
+    params = _numpy_params(params)
+    records = [jump(monopod, params, g, a) for g, a in zip(targets, actions)]
+    return episode.JumpRecord(*(np.stack(field) for field in zip(*records)))
