@@ -1,0 +1,50 @@
+"""Shared fixtures: float64 JAX (the simulator's default) and one compiled rollout per batch size."""
+
+import functools
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
+from jumpjax import planner, reward  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def sim():
+    return Simulator(SimConfig())
+
+
+@pytest.fixture(scope="session")
+def rollout(sim):
+    """jit(sim.rollout) with the reference parameters; compiled once per batch shape."""
+    params = SimParams.default()
+    jitted = jax.jit(sim.rollout)
+    return functools.partial(jitted, params)
+
+
+def feasible_actions(rng, targets, c0=(-0.01303, 0.00229, 0.25252)):
+    """Uniform random actions, redrawn until the ballistic check passes (no trivial aborts)."""
+    actions = []
+    for target in targets:
+        while True:
+            a = rng.uniform(-1, 1, 5)
+            plan = planner.make_plan(np, a, target, np.asarray(c0))
+            if reward.ballistic_check(np, plan.c_lo, plan.cd_lo, target)[0]:
+                actions.append(a)
+                break
+    return np.array(actions)
+
+
+def diverse_targets(n_per_kind=8, seed=0):
+    """Front (x > 0), back (x < 0) and vertical (x = y = 0) targets in the training cylinder."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.15, 0.6, 2 * n_per_kind)
+    ang = rng.uniform(-np.pi / 3, np.pi / 3, 2 * n_per_kind)
+    ang[n_per_kind:] += np.pi
+    z = rng.uniform(0.25, 0.5, 3 * n_per_kind)
+    xy = np.concatenate([np.stack([r * np.cos(ang), r * np.sin(ang)], 1), np.zeros((n_per_kind, 2))])
+    return np.column_stack([xy, z])
