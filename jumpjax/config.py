@@ -27,6 +27,7 @@ class SimConfig:
     platform_size: tuple[float, float, float] = (0.10, 0.10, 0.01)  # full x, y, z size [m]
     ik_com_offset: bool = False  # False: the IK treats the CoM as the base origin (reference)
     costs_on_measured: bool = False  # joint-range / torque costs on measured q, applied tau
+    full_gravity_compensation: bool = False  # also compensate the leg links' own weight
     soft_limits: bool = True  # Gazebo's safety-controller effort envelope (reference §2)
     solver_iterations: int = 4  # MJX Newton iterations (MuJoCo C keeps the MJCF's 100)
     ls_iterations: int = 4  # MJX line-search iterations

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jumpjax.kinematics import LegGeometry, foot_jacobian
+from jumpjax.kinematics import LegGeometry, com_offset_and_jacobian, foot_jacobian
 
 # gazebo_ros_control enforces the URDF <safety_controller> tags (reference §2).
 SOFT_LIMITS = np.array([[-1.25, 2.43], [-1.45, 1.45], [-6.4577, 6.4577]])
@@ -14,10 +14,17 @@ VELOCITY_LIMIT = 58.17764173
 GRAVITY = 9.81
 
 
-def gravity_feedforward(xp, geo: LegGeometry, q):
-    """tau_ff = -J_foot^T (0, 0, m g): carries the whole weight through the foot."""
-    weight = xp.asarray([0.0, 0.0, geo.total_mass * GRAVITY], dtype=q.dtype)
-    return -foot_jacobian(xp, geo, q).T @ weight
+def gravity_feedforward(xp, geo: LegGeometry, q, full: bool = False):
+    """tau_ff = -J_foot^T (0, 0, m g): carries the whole weight through the foot (reference).
+
+    ``full`` adds the gravity torques of the leg links themselves, m g dz_com/dq, which the
+    reference leaves to the PD; with it the standing pose is an exact static equilibrium.
+    """
+    weight = geo.total_mass * GRAVITY
+    tau = -weight * foot_jacobian(xp, geo, q)[2]
+    if full:
+        tau = tau + weight * com_offset_and_jacobian(xp, geo, q)[1][2]
+    return tau
 
 
 def soft_limit_bounds(xp, q, qd, tau_max):

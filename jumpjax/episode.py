@@ -42,6 +42,7 @@ class EpisodeState(NamedTuple):
     timeout: object
     ik_clipped: object
     nonfinite: object
+    late_contact: object  # ground contact after the time-based lift-off, before apex
     c_lo: object  # actual CoM at lift-off (or at the end if it never lifted off)
     cd_lo: object
     c_end: object  # CoM at the end of the episode (latest finite value while running)
@@ -66,6 +67,7 @@ class JumpRecord(NamedTuple):
     timeout: object
     ik_clipped: object
     nonfinite: object
+    late_contact: object  # the foot still pushed after T_th: the flight was not ballistic from c_lo
     steps: object
 
 
@@ -91,6 +93,7 @@ def start(xp, robot: Robot, action, target, qpos, qvel):
         step=xp.zeros((), dtype=xp.int32), lifted=false, apex=false,
         done=~reachable | ~finite_input, aborted=~reachable & finite_input,
         singular=false, touchdown=false, timeout=false, ik_clipped=false, nonfinite=~finite_input,
+        late_contact=false,
         c_lo=c_now, cd_lo=cd_now, c_end=c_now,
         running=xp.zeros(4, dtype=dtype),
     )
@@ -136,7 +139,7 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     thrust = active & ~lifted
 
     q_ref, qd_ref, clipped = _thrust_reference(xp, robot, plan, t, qpos)
-    tau_ff_thrust = controller.gravity_feedforward(xp, geo, q)
+    tau_ff_thrust = controller.gravity_feedforward(xp, geo, q, cfg.full_gravity_compensation)
     q0 = xp.asarray(robot.q0_leg, dtype=dtype)
     q_des = xp.where(thrust, q_ref, q0)
     qd_des = xp.where(thrust, qd_ref, 0.0)
@@ -158,7 +161,10 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     foot = qpos[:3] + kinematics.foot_position(xp, geo, q)
     singular_now = thrust & (xp.sqrt(xp.sum((foot - qpos[:3]) ** 2)) > params.singular_distance)
     apex_now = active & lifted & ~ep.apex & (foot[2] > params.apex_foot_z) & (qvel[2] < 0.0)
-    touchdown_now = active & ep.apex & (xp.sqrt(xp.sum(force**2)) > params.touchdown_force)
+    in_contact = xp.sqrt(xp.sum(force**2)) > params.touchdown_force
+    touchdown_now = active & ep.apex & in_contact
+    # the force is that of the last physics step, so the lift-off step itself is excluded
+    late_contact_now = active & ep.lifted & ~ep.apex & in_contact
     timeout_now = active & (t > cfg.timeout)
     nonfinite_now = active & ~finite_state
     done_now = singular_now | touchdown_now | timeout_now | nonfinite_now
@@ -174,6 +180,7 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
         timeout=ep.timeout | timeout_now,
         ik_clipped=ep.ik_clipped | (thrust & clipped),
         nonfinite=ep.nonfinite | nonfinite_now,
+        late_contact=ep.late_contact | late_contact_now,
         # tracks the CoM through the thrust and freezes at lift-off
         c_lo=xp.where((liftoff_now | thrust) & finite_state, com_p, ep.c_lo),
         cd_lo=xp.where((liftoff_now | thrust) & finite_state, com_v, ep.cd_lo),
@@ -205,5 +212,5 @@ def finish(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState) 
         costs=xp.where(valid, costs, 0.0), landing=xp.where(valid, landing, 0.0),
         reward=xp.where(valid, total, 0.0), distance=distance,
         aborted=ep.aborted, singular=ep.singular, touchdown=ep.touchdown, timeout=ep.timeout,
-        ik_clipped=ep.ik_clipped, nonfinite=ep.nonfinite, steps=ep.step,
+        ik_clipped=ep.ik_clipped, nonfinite=ep.nonfinite, late_contact=ep.late_contact, steps=ep.step,
     )

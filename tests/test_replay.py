@@ -8,7 +8,7 @@ import pytest
 
 from jumpjax import replay
 
-EXAMPLE = {"obs": jnp.zeros(2), "reward": jnp.zeros(()), "flag": jnp.zeros((), jnp.int32)}
+EXAMPLE = {"obs": jnp.zeros(2, jnp.float32), "reward": jnp.zeros((), jnp.float32), "flag": jnp.zeros((), jnp.int32)}
 
 
 def transitions(ids):

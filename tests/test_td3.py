@@ -267,7 +267,7 @@ def test_twin_target_is_min_of_two_target_critics_and_loss_sums_both():
     # Shift target critic 2 so that neither target critic is below the other everywhere.
     offset = np.median(target_q(state, 0) - target_q(state, 1))
     shifted = jax.tree.map(lambda x: x, state.target_critic_params)
-    shifted["params"]["Dense_3"]["bias"] = shifted["params"]["Dense_3"]["bias"].at[1].add(offset)
+    shifted["params"]["Dense_3"]["bias"] = shifted["params"]["Dense_3"]["bias"].at[1].add(np.float32(offset))
     state = state.replace(target_critic_params=shifted)
     q1, q2 = target_q(state, 0), target_q(state, 1)
     assert np.any(q1 < q2) and np.any(q2 < q1)

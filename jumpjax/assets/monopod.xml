@@ -13,7 +13,7 @@
   </option>
 
   <default>
-    <geom contype="0" conaffinity="0" solref="0.005 1"/>
+    <geom contype="0" conaffinity="0"/>
     <joint damping="0" armature="0"/>
   </default>
 
@@ -66,8 +66,8 @@
   </worldbody>
 
   <contact>
-    <pair geom1="foot" geom2="ground" condim="3" friction="1 1"/>
-    <pair geom1="foot" geom2="platform" condim="3" friction="1 1"/>
+    <pair geom1="foot" geom2="ground" condim="3" friction="1 1" solref="0.003 1"/>
+    <pair geom1="foot" geom2="platform" condim="3" friction="1 1" solref="0.003 1"/>
   </contact>
 
   <actuator>

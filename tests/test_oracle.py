@@ -1,0 +1,67 @@
+"""CEM oracle on a few test-grid targets with a tiny budget: it beats random actions clearly,
+its best-ever RPE never gets worse, and its reported landings are those of its actions."""
+
+import jax
+import numpy as np
+import pytest
+
+from jumpjax import metrics, oracle, targets
+
+POPULATION, ITERATIONS, ELITES = 8, 3, 2
+
+
+@pytest.fixture(scope="module")
+def grid_targets():
+    """Six targets of the test grid, front, side and back, on the r = 0.312 ring at z = 0.39."""
+    grid = targets.test_grid()
+    ring = np.isclose(np.hypot(grid[:, 0], grid[:, 1]), 0.312) & np.isclose(grid[:, 2], 0.39)
+    return grid[ring][::3][:6]
+
+
+@pytest.fixture(scope="module")
+def result(rollout, grid_targets):
+    return oracle.cem_oracle(rollout, grid_targets, jax.random.key(0), iterations=ITERATIONS,
+                             population=POPULATION, elites=ELITES)
+
+
+def test_shapes_and_budget(result, grid_targets):
+    n = len(grid_targets)
+    assert result["actions"].shape == (n, 5) and result["c_end"].shape == (n, 3)
+    assert result["rpe"].shape == result["distance"].shape == (n,)
+    assert result["history"].shape == (ITERATIONS, n)
+    assert result["budget"] == ITERATIONS * POPULATION
+    assert np.all(np.abs(result["actions"]) <= 1.0)
+
+
+def test_best_ever_is_monotone(result):
+    history = result["history"]
+    assert np.all(np.diff(history, axis=0) <= 0.0)
+    np.testing.assert_array_equal(history[-1], result["rpe"])
+    assert np.all(np.isfinite(result["rpe"]))
+
+
+def test_beats_random_actions(rollout, result, grid_targets):
+    """Mean best RPE well below the mean RPE of uniform random actions (same batch shape)."""
+    repeated = np.repeat(grid_targets, POPULATION, axis=0)
+    random_actions = np.random.default_rng(0).uniform(-1, 1, (len(repeated), 5))
+    records = rollout(repeated, random_actions).records
+    random_rpe = metrics.rpe(np.asarray(records.c_end), repeated)
+    assert result["rpe"].mean() < 0.7 * random_rpe.mean()
+
+
+def test_reported_landings_replay(rollout, result, grid_targets):
+    """Re-running the returned actions lands exactly where the oracle says (same batch shape)."""
+    repeated = np.repeat(grid_targets, POPULATION, axis=0)
+    records = rollout(repeated, np.repeat(result["actions"], POPULATION, axis=0)).records
+    c_end = np.asarray(records.c_end)[::POPULATION]
+    np.testing.assert_array_equal(c_end, result["c_end"])
+    np.testing.assert_allclose(metrics.rpe(c_end, grid_targets), result["rpe"], rtol=1e-12)
+
+
+def test_rejects_bad_arguments(rollout, grid_targets):
+    with pytest.raises(ValueError, match="elites"):
+        oracle.cem_oracle(rollout, grid_targets, jax.random.key(0), population=4, elites=5)
+    with pytest.raises(ValueError, match="iterations"):
+        oracle.cem_oracle(rollout, grid_targets, jax.random.key(0), iterations=0)
+    with pytest.raises(ValueError, match="targets"):
+        oracle.cem_oracle(rollout, grid_targets[:, :2], jax.random.key(0))

@@ -1,0 +1,148 @@
+"""Physics invariants and API behaviour of the batched MJX jump."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from conftest import diverse_targets, feasible_actions
+from jumpjax import SimConfig, SimParams, Simulator, controller, episode, kinematics
+from jumpjax.model import Q0, load
+
+GOOD_JUMPS = np.array([  # (target, action) pairs that land within 4 mm (found by CEM on the batched simulator)
+    [0.30, 0.00, 0.30, -0.21, -0.01, 0.67, 0.82, -0.33],
+    [-0.25, 0.10, 0.28, 0.44, 0.14, 0.72, -0.63, -0.33],
+    [0.00, 0.00, 0.45, -1.00, 0.30, 0.84, -0.03, 0.11],
+    [0.20, -0.20, 0.40, 0.39, 0.71, -0.32, -0.20, 0.28],
+])
+
+
+def _stand(full_compensation, seconds=1.0):
+    """Max base displacement while the leg PD holds q0 with the foot on the ground, base free."""
+    monopod = load()
+    model, robot = monopod.model, monopod.robot
+    data = mujoco.MjData(model)
+    data.qpos[:] = Q0
+    data.qpos[2] += monopod.foot_radius
+    data.mocap_pos[0] = monopod.hidden_platform
+    mujoco.mj_forward(model, data)
+    start = data.qpos[:3].copy()
+    params, drift = SimParams(), 0.0
+    for _ in range(int(seconds / episode.DT)):
+        q, qd = data.qpos[3:], data.qvel[3:]
+        tau_ff = controller.gravity_feedforward(np, robot.geometry, q, full_compensation)
+        data.ctrl[:], _ = controller.pd_torque(np, params, q, qd, robot.q0_leg, np.zeros(3), tau_ff, True)
+        mujoco.mj_step(model, data)
+        drift = max(drift, np.max(np.abs(data.qpos[:3] - start)))
+    return drift
+
+
+def test_pd_with_gravity_compensation_holds_the_standing_pose():
+    """With the links' weight compensated too, the robot stands still for 1 s within 1 mm.
+
+    The reference feed-forward (weight through the foot only) leaves the links' weight to the
+    PD (Kp = 10), which lets the base shift by a few millimetres before it settles.
+    """
+    full, reference = _stand(True), _stand(False)
+    assert full < 1e-3
+    assert full < reference < 5e-3
+
+
+def test_batched_equals_unbatched(rollout):
+    targets = GOOD_JUMPS[:, :3]
+    actions = GOOD_JUMPS[:, 3:]
+    batched = rollout(targets, actions).records
+    for i in range(len(targets)):
+        single = rollout(targets[i:i + 1], actions[i:i + 1]).records
+        for name, value in single._asdict().items():
+            np.testing.assert_allclose(np.asarray(getattr(batched, name))[i], np.asarray(value)[0],
+                                       rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_good_jumps_touch_down_near_their_targets(rollout):
+    rec = rollout(GOOD_JUMPS[:, :3], GOOD_JUMPS[:, 3:]).records
+    assert np.all(rec.touchdown) and not np.any(rec.aborted | rec.singular | rec.nonfinite | rec.timeout)
+    assert np.all(np.asarray(rec.distance) < 4e-3) and np.all(np.asarray(rec.reward) > 1500)
+    np.testing.assert_allclose(rec.reward, np.maximum(0, rec.landing - rec.costs @ np.asarray(SimParams().weights)),
+                               rtol=1e-12)
+
+
+def test_touchdown_agrees_with_ballistic_flight(rollout):
+    """From the actual lift-off state, the CoM flies a parabola until touchdown."""
+    rec = rollout(GOOD_JUMPS[:, :3], GOOD_JUMPS[:, 3:]).records
+    t_thrust = np.asarray([kinematics_free_t_th(a) for a in GOOD_JUMPS[:, 3:]])
+    liftoff_step = np.floor(t_thrust / episode.DT) + 1
+    n = np.asarray(rec.steps) - liftoff_step  # flight steps
+    c_lo, cd_lo = np.asarray(rec.c_lo_actual), np.asarray(rec.cd_lo_actual)
+    # MuJoCo's (semi-implicit) Euler: v += a dt, then x += v dt
+    predicted = c_lo + cd_lo * (n * episode.DT)[:, None]
+    predicted[:, 2] -= 9.81 * episode.DT**2 * n * (n + 1) / 2
+    error = np.linalg.norm(predicted - np.asarray(rec.c_end), axis=1)
+    clean = ~np.asarray(rec.late_contact)
+    assert np.sum(clean) >= 3 and np.max(error[clean]) < 1e-3
+    assert np.all(error[~clean] > 1e-3)  # a foot still pushing after T_th bends the flight
+
+
+def kinematics_free_t_th(action):
+    from jumpjax import planner
+
+    return planner.action_to_physical(np, np.asarray(action))[0]
+
+
+def test_elevated_target_lands_on_the_platform(rollout):
+    rec = rollout(GOOD_JUMPS[2:3, :3], GOOD_JUMPS[2:3, 3:]).records
+    # the platform top is at z_tg - c0_z = 0.197: the CoM ends far above ground standing height
+    assert rec.touchdown[0] and rec.c_end[0, 2] > 0.40
+
+
+def test_bad_values_give_flagged_finite_episodes(rollout):
+    targets = np.array([[0.3, 0.0, 0.3], [np.nan, 0.0, 0.3], [0.3, 0.0, 0.3], [0.2, np.inf, 0.3]])
+    actions = np.array([[0.0, 0.0, 0.0, 0.0, 0.0], [0.0] * 5, [np.nan, 0, 0, 0, 0], [-np.inf, 0, 0, 0, 0]])
+    rec = rollout(targets, actions).records
+    np.testing.assert_array_equal(rec.nonfinite, [False, True, True, True])
+    assert np.all(np.asarray(rec.reward)[1:] == 0.0)
+    for name, value in rec._asdict().items():
+        assert np.all(np.isfinite(np.asarray(value, dtype=float))), name
+
+
+def test_unreachable_apex_aborts_before_motion(rollout):
+    # slowest, flattest launch towards a high target: the apex stays below it
+    rec = rollout(np.array([[0.4, 0.0, 0.5]]), np.array([[-1.0, -1.0, -1.0, -1.0, -1.0]])).records
+    assert rec.aborted[0] and rec.steps[0] == 0 and rec.reward[0] == 0.0
+    assert rec.costs[0, 7] == 100.0 and rec.costs[0, 8] == 100.0
+
+
+def test_straight_leg_plan_is_flagged_singular(rollout):
+    # r = 0.32 m (the full extension) with a slow lift-off speed: the leg overshoots 0.32 m
+    rec = rollout(np.array([[0.0, 0.0, 0.3]]), np.array([[-0.04, 0.1, 1.0, -0.09, -0.91]])).records
+    assert rec.singular[0] and rec.costs[0, 2] == 100.0 and not rec.touchdown[0]
+
+
+@pytest.mark.parametrize("targets, actions, message", [
+    (np.zeros((4, 2)), np.zeros((4, 5)), "targets must have shape"),
+    (np.zeros((4, 3)), np.zeros((4, 4)), "actions must have shape"),
+    (np.zeros((4, 3)), np.zeros((3, 5)), "disagree on the batch size"),
+    (np.zeros(3), np.zeros(5), "targets must have shape"),
+    (np.zeros((2, 3), dtype=np.int32), np.zeros((2, 5)), "floating point"),
+])
+def test_wrong_shapes_are_rejected_at_the_boundary(sim, targets, actions, message):
+    with pytest.raises(ValueError, match=message):
+        sim.rollout(SimParams.default(), targets, actions)
+
+
+def test_float64_config_needs_x64():
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with pytest.raises(ValueError, match="jax_enable_x64"):
+            Simulator(SimConfig())
+    finally:
+        jax.config.update("jax_enable_x64", True)
+
+
+def test_platform_size_and_invalid_config():
+    assert load(SimConfig(platform_size=(0.05, 0.05, 0.01))).model.geom("platform").size[0] == pytest.approx(0.025)
+    with pytest.raises(ValueError, match="platform_size"):
+        SimConfig(platform_size=(0.1, 0.1))
+    with pytest.raises(ValueError, match="action_ranges"):
+        SimConfig(action_ranges=((1.0, 0.2),) * 5)
