@@ -3,12 +3,17 @@
 Prints versions and device first, a table last, and writes every number to --out (JSON).
 Actions are uniform in [-1, 1]^5 (the exploration phase), targets from the training cylinder.
   python bench/throughput.py --batches 64,256,1024,4096 --c-jumps 32 --out bench.json
+The batch is sharded over all local devices; on CPU, --host-devices N (or
+XLA_FLAGS=--xla_force_host_platform_device_count=N) splits it over N host devices.
+"first call" is compile + first run; "compile" (JSON compile_s) is the ahead-of-time
+lower + compile alone. --out is rewritten after every row, so a run cut short keeps its rows.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import jax
@@ -32,7 +37,7 @@ def inputs(batch, seed=0):
     return targets, actions
 
 
-def bench_mjx(cfg, batches, repeats):
+def bench_mjx(cfg, batches, repeats, on_row=None):
     sim = Simulator(cfg)
     params = SimParams.default()
     mesh = Mesh(np.array(jax.devices()), ("batch",))
@@ -42,25 +47,29 @@ def bench_mjx(cfg, batches, repeats):
     for batch in batches:
         targets, actions = (jax.device_put(x, sharding) for x in inputs(batch))
         t = time.perf_counter()
-        out = jax.block_until_ready(rollout(params, targets, actions))
+        compiled = rollout.lower(params, targets, actions).compile()
+        compile_s = time.perf_counter() - t
+        out = jax.block_until_ready(compiled(params, targets, actions))
         first = time.perf_counter() - t
         times = []
         for _ in range(repeats):
             t = time.perf_counter()
-            out = jax.block_until_ready(rollout(params, targets, actions))
+            out = jax.block_until_ready(compiled(params, targets, actions))
             times.append(time.perf_counter() - t)
         best = min(times)
         useful = int(np.sum(np.asarray(out.records.steps)))
         computed = int(out.loop_steps) * batch
         rows.append(dict(
-            batch=batch, seconds=best, compile_and_first=first, jumps_per_s=batch / best,
+            batch=batch, seconds=best, compile_and_first=first, compile_s=compile_s, jumps_per_s=batch / best,
             useful_steps_per_s=useful / best, computed_steps_per_s=computed / best,
             loop_steps=int(out.loop_steps), mean_episode_steps=useful / batch,
             aborted_fraction=float(np.mean(np.asarray(out.records.aborted))),
         ))
         print(f"mjx batch {batch:>7}: {best:8.3f} s  {batch / best:10.0f} jumps/s  "
               f"{useful / best / 1e6:7.3f} M useful steps/s  {computed / best / 1e6:7.3f} M computed steps/s  "
-              f"(first call {first:.1f} s)", flush=True)
+              f"(first call {first:.1f} s, compile {compile_s:.1f} s)", flush=True)
+        if on_row:
+            on_row(rows[-1])
     return rows
 
 
@@ -93,29 +102,48 @@ def main():
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--c-jumps", type=int, default=32, help="0 skips the MuJoCo C baseline")
     parser.add_argument("--float32", action="store_true", help="also measure MJX in float32")
+    parser.add_argument("--float32-batches", default=None,
+                        help="comma list of batches for float32 (default: --batches)")
+    parser.add_argument("--float32-only", action="store_true", help="measure MJX in float32 only")
     parser.add_argument("--iterations", default="4", help="comma list of MJX Newton iterations")
+    parser.add_argument("--host-devices", type=int, default=0,
+                        help="split the batch over N CPU host devices (sets XLA_FLAGS before JAX starts)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    if args.host_devices:
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                   f" --xla_force_host_platform_device_count={args.host_devices}").strip()
     header = dict(jax=jax.__version__, mujoco=mujoco.__version__, backend=jax.default_backend(),
                   devices=[str(d) for d in jax.devices()],
                   device_kind=jax.devices()[0].device_kind)
+    header.update(xla_flags=os.environ.get("XLA_FLAGS", ""), cpu_count=os.cpu_count())
     print(json.dumps(header), flush=True)
     batches = [int(b) for b in args.batches.split(",")]
-    results = dict(header=header, mjx=[])
+    batches32 = [int(b) for b in args.float32_batches.split(",")] if args.float32_batches else batches
+    results = dict(header=header, args=vars(args), mjx=[])
+
+    def save():
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(results, f, indent=1)
+
+    dtypes = [False] if args.float32_only else ([True, False] if args.float32 else [True])
     for iterations in (int(i) for i in args.iterations.split(",")):
-        for float64 in ([True, False] if args.float32 else [True]):
+        for float64 in dtypes:
             if not float64:
                 jax.config.update("jax_enable_x64", False)
             cfg = SimConfig(solver_iterations=iterations, float64=float64)
             print(f"-- MJX, Newton iterations {iterations}, {'float64' if float64 else 'float32'}", flush=True)
-            for row in bench_mjx(cfg, batches, args.repeats):
+
+            def on_row(row, iterations=iterations, float64=float64):
                 results["mjx"].append(dict(row, iterations=iterations, float64=float64))
+                save()
+
+            bench_mjx(cfg, batches if float64 else batches32, args.repeats, on_row)
             jax.config.update("jax_enable_x64", True)
     if args.c_jumps:
         results["mujoco_c"] = bench_c(args.c_jumps)
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(results, f, indent=1)
+    save()
     print("\nbatch  iters  dtype    jumps/s   useful Msteps/s  computed Msteps/s  first call [s]")
     for r in results["mjx"]:
         print(f"{r['batch']:>7} {r['iterations']:>4} {'f64' if r['float64'] else 'f32':>6} {r['jumps_per_s']:>10.0f} "

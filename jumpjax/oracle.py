@@ -73,12 +73,11 @@ def cem_oracle(rollout_fn, targets, key, iterations=10, population=64, elites=8,
         valid = ~(records.aborted | records.nonfinite) & jnp.isfinite(records.distance)
         distance = jnp.where(valid, records.distance, jnp.inf).reshape(n, population)
         mean, std = _refit(candidates, distance, elites, min_std)
-
-        distance_np = np.asarray(distance)
-        winner = distance_np.argmin(axis=1)
-        rows = np.arange(n)
-        improved = distance_np[rows, winner] < best_distance
-        best_distance = np.where(improved, distance_np[rows, winner], best_distance)
+        # best-ever bookkeeping on the host
+        rows, winner = np.arange(n), np.asarray(distance).argmin(axis=1)
+        winner_distance = np.asarray(distance)[rows, winner]
+        improved = winner_distance < best_distance
+        best_distance = np.where(improved, winner_distance, best_distance)
         best_action[improved] = np.asarray(candidates)[rows, winner][improved]
         best_c_end[improved] = np.asarray(records.c_end).reshape(n, population, 3)[rows, winner][improved]
         history.append(np.where(np.isfinite(best_distance), rpe(best_c_end, targets), np.inf))

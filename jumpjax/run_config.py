@@ -1,0 +1,215 @@
+"""A training run's configuration: static sections, traced sections, presets, CLI overrides, JSON.
+
+Sections and their classes (static first, traced second):
+  ``train``: ``TrainConfig``
+  ``td3``:   ``TD3Config`` (sizes, critic mode) and ``TD3Hparams`` (learning rates, noise, tau)
+  ``sim``:   ``SimConfig`` (platform, modes, solver) and ``SimParams`` (gains, reward weights)
+Overrides are ``section.field=value`` (``td3.lr`` sets both learning rates). Only traced fields
+can be swept, because a sweep vmaps one compiled program over them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+from typing import Any
+
+from jumpjax.config import SimConfig, SimParams
+from jumpjax.td3 import TD3Config, TD3Hparams
+
+MILESTONES = (12_000, 25_000, 50_000, 75_000, 100_000)  # the paper's tested checkpoints
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Static settings of the GRL training loop (reference §5 defaults)."""
+
+    episodes: int = 100_000
+    batch_jumps: int = 1000  # jumps simulated in parallel per iteration
+    updates_per_episode: float = 1.0  # gradient steps per collected episode (reference: 1)
+    random_episodes: int = 1280  # uniform random actions first; updates start after them
+    target_repeat: int = 6  # consecutive episodes per target (reference tg_rep = 5 -> 6)
+    buffer_capacity: int = 1_000_000
+    chunk_episodes: int = 1000  # episodes per compiled chunk: the host sees the state only then
+    eval_every: int = 5000  # episodes between evaluations on the 726-target grid
+    checkpoint_episodes: tuple[int, ...] = MILESTONES  # kept checkpoints (first chunk at or after)
+    checkpoint_every: int = 10_000  # also a rolling 'latest' checkpoint for --resume
+    normalize_obs: bool = False  # affine map of (c0, c_tg) onto roughly [-1, 1]
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("episodes", "batch_jumps", "random_episodes", "target_repeat", "buffer_capacity",
+                     "chunk_episodes", "eval_every", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "random_episodes" else 1):
+                raise ValueError(f"train.{name} must be a positive int, got {value!r}")
+        if not self.updates_per_episode >= 0:
+            raise ValueError(f"train.updates_per_episode must be >= 0, got {self.updates_per_episode}")
+        if self.chunk_episodes % self.batch_jumps:
+            raise ValueError(f"train.chunk_episodes ({self.chunk_episodes}) must be a multiple of "
+                             f"train.batch_jumps ({self.batch_jumps})")
+        if self.episodes % self.chunk_episodes:
+            raise ValueError(f"train.episodes ({self.episodes}) must be a multiple of "
+                             f"train.chunk_episodes ({self.chunk_episodes})")
+
+    @property
+    def iterations_per_chunk(self) -> int:
+        return self.chunk_episodes // self.batch_jumps
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    train: TrainConfig = TrainConfig()
+    td3: TD3Config = TD3Config()
+    td3_hparams: TD3Hparams = TD3Hparams()
+    sim: SimConfig = SimConfig()
+    sim_params: SimParams = SimParams()
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # the reference settings, 100k episodes
+    "paper": {},
+    # a CPU run of a few minutes that visibly learns
+    "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
+              "train.eval_every": 4000, "train.checkpoint_episodes": (4000, 8000, 12_000)},
+    # CI-sized smoke run
+    "tiny": {"train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
+             "train.random_episodes": 48, "train.eval_every": 48, "train.checkpoint_episodes": (48, 96),
+             "train.checkpoint_every": 48, "train.buffer_capacity": 1000, "td3.hidden": 16, "td3.batch_size": 16},
+}
+
+_SECTIONS = {"train": ("train", None), "td3": ("td3", "td3_hparams"), "sim": ("sim", "sim_params")}
+
+
+def _section_fields(section: str) -> dict[str, tuple[str, Any]]:
+    """field name -> (RunConfig attribute, default value) for one section."""
+    if section not in _SECTIONS:
+        raise ValueError(f"unknown config section {section!r}; sections are {sorted(_SECTIONS)}")
+    fields = {}
+    for attr in _SECTIONS[section]:
+        if attr is None:
+            continue
+        cls = type(getattr(RunConfig(), attr))
+        for f in dataclasses.fields(cls):
+            fields[f.name] = (attr, getattr(cls(), f.name))
+    return fields
+
+
+def _parse_value(key: str, text: str, default: Any) -> Any:
+    try:
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError("expected true or false")
+            return text.lower() in ("true", "1")
+        if isinstance(default, int):
+            return int(text)
+        if isinstance(default, float):
+            return float(text)
+        if isinstance(default, tuple):
+            items = [s for s in text.replace("(", "").replace(")", "").split(",") if s.strip()]
+            kind = type(default[0]) if default and not isinstance(default[0], tuple) else float
+            return tuple(kind(s) for s in items)
+        if default is None or isinstance(default, (float, int)):
+            return None if text.lower() == "none" else float(text)
+        return text
+    except ValueError as err:
+        raise ValueError(f"bad value for {key}: {text!r} ({err})") from None
+
+
+def _split_override(item: str) -> tuple[str, str, str]:
+    if "=" not in item or "." not in item.split("=", 1)[0]:
+        raise ValueError(f"override {item!r} is not of the form section.field=value")
+    key, value = item.split("=", 1)
+    section, name = key.strip().split(".", 1)
+    return section, name, value.strip()
+
+
+def _resolve(section: str, name: str) -> list[tuple[str, str, Any]]:
+    """(attribute, field, default) targets of one override key, with the td3.lr alias."""
+    fields = _section_fields(section)
+    names = ["actor_lr", "critic_lr"] if (section, name) == ("td3", "lr") else [name]
+    for n in names:
+        if n not in fields:
+            raise ValueError(f"unknown config field {section}.{name}; {section} has: {', '.join(sorted(fields))}"
+                             + (", lr" if section == "td3" else ""))
+    return [(fields[n][0], n, fields[n][1]) for n in names]
+
+
+def apply_overrides(cfg: RunConfig, overrides: dict[str, Any] | list[str]) -> RunConfig:
+    """Returns cfg with ``section.field`` values replaced (strings are parsed by field type).
+
+    All changes to one section are applied together, so that cross-field checks see the result.
+    """
+    items = overrides.items() if isinstance(overrides, dict) else [(k, v) for k, _, v in
+                                                                    (i.partition("=") for i in overrides)]
+    changes: dict[str, dict[str, Any]] = {}
+    for key, value in items:
+        section, name, _ = _split_override(f"{key}=x")
+        for attr, field, default in _resolve(section, name):
+            parsed = _parse_value(key, value, default) if isinstance(value, str) else value
+            if attr == "sim" and isinstance(default, tuple) and len(parsed) != len(default):
+                raise ValueError(f"bad value for {key}: expected {len(default)} numbers, got {len(parsed)}")
+            changes.setdefault(attr, {})[field] = parsed
+    return dataclasses.replace(cfg, **{attr: dataclasses.replace(getattr(cfg, attr), **fields)
+                                       for attr, fields in changes.items()})
+
+
+def sweep_grid(specs: list[str]) -> list[dict[str, float]]:
+    """``td3.actor_lr=1e-4,3e-4 sim.kp=8,10`` -> the Cartesian product as override dicts."""
+    axes = []
+    for spec in specs:
+        section, name, values = _split_override(spec)
+        for attr, _, _ in _resolve(section, name):
+            if attr not in ("td3_hparams", "sim_params"):
+                raise ValueError(f"{section}.{name} is static (it changes shapes or the program); "
+                                 "only traced fields can be swept")
+        try:
+            numbers = [float(v) for v in values.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"bad sweep values for {section}.{name}: {values!r}") from None
+        if not numbers:
+            raise ValueError(f"no sweep values for {section}.{name}")
+        axes.append([(f"{section}.{name}", v) for v in numbers])
+    return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
+
+
+def make_config(preset: str = "paper", overrides: list[str] = ()) -> RunConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
+    cfg = apply_overrides(RunConfig(), PRESETS[preset])
+    return apply_overrides(cfg, list(overrides))
+
+
+def to_dict(cfg: RunConfig) -> dict:
+    def plain(x):
+        if dataclasses.is_dataclass(x):
+            return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, (tuple, list)):
+            return [plain(v) for v in x]
+        if hasattr(x, "tolist"):
+            return x.tolist()
+        return x
+    return {attr: plain(getattr(cfg, attr)) for attr in ("train", "td3", "td3_hparams", "sim", "sim_params")}
+
+
+def from_dict(data: dict) -> RunConfig:
+    """Inverse of ``to_dict``; raises ValueError naming the offending field."""
+    def tuples(x):
+        return tuple(tuples(v) for v in x) if isinstance(x, list) else x
+    parts = {}
+    for attr, cls in (("train", TrainConfig), ("td3", TD3Config), ("td3_hparams", TD3Hparams),
+                      ("sim", SimConfig), ("sim_params", SimParams)):
+        section = data.get(attr)
+        if not isinstance(section, dict):
+            raise ValueError(f"config has no section {attr!r}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(section) - known
+        if unknown:
+            raise ValueError(f"config section {attr!r} has unknown fields {sorted(unknown)}")
+        parts[attr] = cls(**{k: tuples(v) for k, v in section.items()})
+    return RunConfig(**parts)
+
+
+def dumps(cfg: RunConfig, **extra) -> str:
+    return json.dumps(dict(to_dict(cfg), **extra), indent=2)
