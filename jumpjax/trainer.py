@@ -86,16 +86,30 @@ def episode_targets(state: AgentState, cfg: RunConfig):
     return jax.vmap(draw)(index)
 
 
+def choose_actions(key, state: AgentState, cfg: RunConfig, hp: Hparams, obs):
+    """Uniform random for the run's first ``random_episodes`` episodes, then actor + noise."""
+    act_key, random_key = jax.random.split(key)
+    explored = td3.explore_action(act_key, state.agent.actor_params, obs, hp.td3.expl_noise, cfg.td3)
+    uniform = td3.random_action(random_key, explored.shape)
+    is_random = (state.episodes + jnp.arange(obs.shape[0])) < cfg.train.random_episodes
+    return jnp.where(is_random[:, None], uniform, explored)
+
+
+def updates_due(episodes_before, cfg: RunConfig):
+    """Gradient steps after a batch: one per episode collected beyond the random warm-up."""
+    tc = cfg.train
+    after = episodes_before + tc.batch_jumps
+    learning = jnp.clip(after - jnp.maximum(episodes_before, tc.random_episodes), 0, tc.batch_jumps)
+    return jnp.floor(learning * tc.updates_per_episode).astype(jnp.int32)
+
+
 def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
     tc = cfg.train
-    key, act_key, random_key, update_key = jax.random.split(state.key, 4)
+    key, act_key, update_key = jax.random.split(state.key, 3)
     targets = episode_targets(state, cfg)
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
     obs = observe(cfg, c0, targets)
-    explored = td3.explore_action(act_key, state.agent.actor_params, obs, hp.td3.expl_noise, cfg.td3)
-    uniform = td3.random_action(random_key, explored.shape)
-    is_random = (state.episodes + jnp.arange(tc.batch_jumps)) < tc.random_episodes
-    actions = jnp.where(is_random[:, None], uniform, explored)
+    actions = choose_actions(act_key, state, cfg, hp, obs)
     records = sim.rollout(hp.sim, targets, actions).records
     valid_action = jnp.all(jnp.isfinite(actions), axis=-1)
     transitions = dict(
@@ -104,9 +118,7 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
         done=jnp.ones(tc.batch_jumps, jnp.float32))
     buffer = replay.insert(state.buffer, transitions)
     episodes = state.episodes + tc.batch_jumps
-    # one gradient step per episode collected beyond the random warm-up (reference N_train = 1)
-    learning = jnp.clip(episodes - jnp.maximum(state.episodes, tc.random_episodes), 0, tc.batch_jumps)
-    n_updates = jnp.floor(learning * tc.updates_per_episode).astype(jnp.int32)
+    n_updates = updates_due(state.episodes, cfg)
 
     def update(i, carry):
         agent, _ = carry

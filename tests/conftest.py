@@ -1,10 +1,14 @@
 """Shared fixtures: float64 JAX (the simulator's default) and one compiled rollout per batch size."""
 
 import functools
+import tempfile
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
+# identical programs compiled by several tests (e.g. resumed runs) are loaded from disk
+jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="jumpjax-xla-"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

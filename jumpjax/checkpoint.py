@@ -1,0 +1,53 @@
+"""Orbax checkpoints of an agent's full training state, one manager per agent directory."""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or does not fit the run's configuration."""
+
+
+def _manager(directory: str) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=None, create=True, enable_async_checkpointing=False)
+    return ocp.CheckpointManager(os.path.abspath(directory), options=options)
+
+
+def save(directory: str, step: int, state, keep: set[int]) -> None:
+    """Saves ``state`` at ``step``; earlier checkpoints not in ``keep`` are deleted."""
+    with _manager(directory) as manager:
+        manager.save(step, args=ocp.args.StandardSave(state), force=True)
+        manager.wait_until_finished()
+        for old in manager.all_steps():
+            if old < step and old not in keep:
+                manager.delete(old)
+
+
+def steps(directory: str) -> list[int]:
+    if not os.path.isdir(directory):
+        return []
+    with _manager(directory) as manager:
+        return sorted(manager.all_steps())
+
+
+def restore(directory: str, step: int, like):
+    """Restores the checkpoint at ``step`` into the structure, shapes and dtypes of ``like``."""
+    if step not in steps(directory):
+        raise CheckpointError(f"no checkpoint at step {step} in {directory} (found {steps(directory)})")
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    try:
+        with _manager(directory) as manager:
+            restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as err:  # orbax raises many types for unreadable or mismatched files
+        raise CheckpointError(f"checkpoint {directory}/{step} is corrupt or incompatible with this run's "
+                              f"configuration: {type(err).__name__}: {err}") from err
+    mismatch = [(a.shape, a.dtype, b.shape, b.dtype) for a, b in
+                zip(jax.tree.leaves(abstract), jax.tree.leaves(restored)) if (a.shape, a.dtype) != (b.shape, b.dtype)]
+    if mismatch or jax.tree.structure(abstract) != jax.tree.structure(restored):
+        raise CheckpointError(f"checkpoint {directory}/{step} does not match this run's configuration "
+                              f"(first mismatches: {mismatch[:3]})")
+    return restored

@@ -1,0 +1,229 @@
+"""The host side of training: agents, sharding, evaluation, logs, checkpoints and resume.
+
+Several agents (seeds x sweep combinations) train in one compiled program: their states and
+hyperparameters are stacked on a leading axis and ``train_chunk`` is vmapped over it; with
+several local devices that axis is sharded across them. Between chunks the host evaluates,
+logs (CSV, TensorBoard, a progress bar) and saves per-agent checkpoints.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from tqdm.auto import tqdm
+
+from jumpjax import __version__, checkpoint, trainer
+from jumpjax.run_config import RunConfig, apply_overrides, dumps, from_dict
+from jumpjax.simulator import Simulator
+
+METRIC_FIELDS = ("episodes", "wall_s", "reward", "distance", "rpe", "feasible", "touchdown", "aborted",
+                 "singular", "critic_loss", "actor_loss", "q_mean", "updates", "physics_steps",
+                 "eval_front_rpe", "eval_back_rpe", "eval_n_feasible", "eval_mean_rpe", "eval_median_rpe")
+
+
+@dataclasses.dataclass(frozen=True)
+class Agent:
+    seed: int
+    overrides: dict  # traced-field values of a sweep combination
+
+
+def environment() -> dict:
+    device = jax.devices()[0]
+    return dict(jumpjax=__version__, jax=jax.__version__, mujoco=mujoco.__version__,
+                mjx=mujoco.__version__, python=platform.python_version(), backend=jax.default_backend(),
+                device=device.device_kind, device_count=jax.device_count())
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def _agent_dir(run_dir: str, index: int) -> str:
+    return os.path.join(run_dir, f"agent_{index:03d}")
+
+
+class Experiment:
+    """One run directory: ``config.json``, and ``agent_XXX/`` with metrics, events, checkpoints."""
+
+    def __init__(self, cfg: RunConfig, run_dir: str, agents: list[Agent]):
+        if not agents:
+            raise ValueError("an experiment needs at least one agent")
+        self.cfg, self.run_dir, self.agents = cfg, run_dir, agents
+        self.sim = Simulator(cfg.sim)
+        self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
+        self.mesh = self._mesh(len(agents))
+        self._chunk = jax.jit(jax.vmap(lambda s, h: trainer.train_chunk(self.sim, cfg, s, h)), donate_argnums=0)
+        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.sim, cfg, p, h)["summary"]))
+
+    # ---- construction -------------------------------------------------------------------
+    @staticmethod
+    def create(cfg: RunConfig, run_dir: str, seeds: list[int], sweep: list[dict]) -> "Experiment":
+        if os.path.exists(os.path.join(run_dir, "config.json")):
+            raise FileExistsError(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
+        agents = [Agent(seed, combo) for combo in sweep for seed in seeds]
+        os.makedirs(run_dir, exist_ok=True)
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            f.write(dumps(cfg, agents=[dataclasses.asdict(a) for a in agents], environment=environment()))
+        return Experiment(cfg, run_dir, agents)
+
+    @staticmethod
+    def load(run_dir: str) -> "Experiment":
+        path = os.path.join(run_dir, "config.json")
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"{run_dir} has no config.json: not a jumpjax run directory")
+        try:
+            with open(path) as f:
+                data = json.load(f)
+            agents = [Agent(int(a["seed"]), dict(a["overrides"])) for a in data["agents"]]
+            cfg = from_dict(data)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"{path} is not a valid run configuration: {err}") from err
+        return Experiment(cfg, run_dir, agents)
+
+    def _mesh(self, n_agents: int):
+        devices = jax.devices()
+        if len(devices) > 1 and n_agents % len(devices) == 0:
+            return Mesh(np.array(devices), ("agents",))
+        return None
+
+    def _place(self, tree):
+        if self.mesh is None:
+            return tree
+        return jax.device_put(tree, NamedSharding(self.mesh, PartitionSpec("agents")))
+
+    # ---- state and checkpoints ---------------------------------------------------------
+    def initial_state(self):
+        return self._place(_stack([trainer.init_agent(a.seed, self.cfg) for a in self.agents]))
+
+    def latest_checkpoint(self) -> int:
+        per_agent = [checkpoint.steps(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"))
+                     for i in range(len(self.agents))]
+        common = set(per_agent[0]).intersection(*per_agent[1:]) if per_agent else set()
+        if not common:
+            raise checkpoint.CheckpointError(f"{self.run_dir} has no checkpoint common to all agents")
+        return max(common)
+
+    def restore(self, step: int):
+        like = trainer.init_agent(0, self.cfg)
+        states = [checkpoint.restore(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"), step, like)
+                  for i in range(len(self.agents))]
+        state = _stack(states)
+        if int(np.asarray(state.episodes).min()) != step or int(np.asarray(state.episodes).max()) != step:
+            raise checkpoint.CheckpointError(f"checkpoint {step} holds episode counters {np.asarray(state.episodes)}")
+        return self._place(state)
+
+    def _save(self, state, episodes: int):
+        keep = set(self._milestone_steps())
+        host = jax.device_get(state)
+        for i in range(len(self.agents)):
+            agent_state = jax.tree.map(lambda x: x[i], host)
+            checkpoint.save(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"), episodes, agent_state, keep)
+
+    def _milestone_steps(self) -> list[int]:
+        """The chunk boundary at or after each milestone, where that checkpoint is kept."""
+        chunk, total = self.cfg.train.chunk_episodes, self.cfg.train.episodes
+        return sorted({min(-(-m // chunk) * chunk, total) for m in self.cfg.train.checkpoint_episodes} | {total})
+
+    # ---- logs ---------------------------------------------------------------------------
+    def _open_logs(self, start: int):
+        from tensorboardX import SummaryWriter
+
+        self._csv, self._tb = [], []
+        for i in range(len(self.agents)):
+            directory = _agent_dir(self.run_dir, i)
+            os.makedirs(directory, exist_ok=True)
+            path = os.path.join(directory, "metrics.csv")
+            rows = []
+            if os.path.exists(path):  # keep the rows up to the resumed checkpoint
+                with open(path) as f:
+                    rows = [r for r in csv.DictReader(f) if int(r["episodes"]) <= start]
+            f = open(path, "w", newline="")
+            writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+            self._csv.append((f, writer))
+            self._tb.append(SummaryWriter(os.path.join(directory, "tensorboard"), purge_step=start + 1))
+
+    def _log(self, episodes: int, wall: float, logs: dict, evals: dict | None):
+        for i, (f, writer) in enumerate(self._csv):
+            row = {"episodes": episodes, "wall_s": round(wall, 3)}
+            for k, v in logs.items():
+                values = np.asarray(v[i], dtype=float)
+                row[k] = float(np.sum(values)) if k in ("updates", "physics_steps") else float(np.nanmean(values)) \
+                    if np.any(np.isfinite(values)) else float("nan")
+            if evals is not None:
+                row.update(eval_front_rpe=float(evals["front_mean_rpe"][i]), eval_back_rpe=float(evals["back_mean_rpe"][i]),
+                           eval_n_feasible=int(evals["n_feasible"][i]), eval_mean_rpe=float(evals["mean_rpe"][i]),
+                           eval_median_rpe=float(evals["median_rpe"][i]))
+            writer.writerow({k: row.get(k, "") for k in METRIC_FIELDS})
+            f.flush()
+            for k, v in row.items():
+                if k != "episodes" and isinstance(v, (int, float)) and np.isfinite(v):
+                    self._tb[i].add_scalar(k if k.startswith("eval") else f"train/{k}", v, episodes)
+            self._tb[i].flush()
+
+    def _close_logs(self):
+        for f, _ in self._csv:
+            f.close()
+        for tb in self._tb:
+            tb.close()
+
+    # ---- the loop -----------------------------------------------------------------------
+    def train(self, resume: bool = False, stop_after: int | None = None, progress: bool = True) -> dict:
+        """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation."""
+        tc = self.cfg.train
+        start = self.latest_checkpoint() if resume else 0
+        state = self.restore(start) if resume else self.initial_state()
+        end = tc.episodes if stop_after is None else min(stop_after, tc.episodes)
+        t = time.perf_counter()
+        chunk = self._chunk.lower(state, self.hparams).compile()
+        evaluate = self._eval.lower(state.agent.actor_params, self.hparams).compile()
+        compile_s = time.perf_counter() - t
+        milestones = set(self._milestone_steps())
+        self._open_logs(start)
+        bar = tqdm(total=end, initial=start, unit="ep", disable=not progress, dynamic_ncols=True)
+        bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
+        episodes, train_s, last_eval, evals = start, 0.0, None, None
+        try:
+            while episodes < end:
+                t = time.perf_counter()
+                state, logs = chunk(state, self.hparams)
+                logs = jax.device_get(logs)
+                episodes += tc.chunk_episodes
+                if np.any(logs["nonfinite"]):
+                    raise FloatingPointError(f"non-finite actions or states at episode {episodes} "
+                                             f"(agents {np.nonzero(np.any(logs['nonfinite'], axis=1))[0].tolist()})")
+                due_eval = episodes % tc.eval_every < tc.chunk_episodes or episodes in milestones or episodes == end
+                evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams)) if due_eval else None
+                train_s += time.perf_counter() - t
+                self._log(episodes, train_s, logs, evals)
+                if episodes in milestones or episodes % tc.checkpoint_every < tc.chunk_episodes or episodes == end:
+                    self._save(state, episodes)
+                last_eval = evals if evals is not None else last_eval
+                postfix = dict(reward=f"{np.mean(logs['reward']):.0f}", dist=f"{np.mean(logs['distance']):.3f}")
+                if last_eval is not None:
+                    postfix.update(front=f"{np.mean(last_eval['front_mean_rpe']):.1f}%",
+                                   back=f"{np.mean(last_eval['back_mean_rpe']):.1f}%",
+                                   feasible=f"{np.mean(last_eval['n_feasible']):.0f}")
+                bar.set_postfix(postfix, refresh=False)
+                bar.update(tc.chunk_episodes)
+        finally:
+            bar.close()
+            self._close_logs()
+        result = dict(episodes=episodes, compile_s=compile_s, train_s=train_s,
+                      episodes_per_s=(episodes - start) / max(train_s, 1e-9),
+                      eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
+        with open(os.path.join(self.run_dir, "result.json"), "w") as f:
+            json.dump(result, f, indent=2)
+        self.state = state
+        return result

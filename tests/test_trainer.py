@@ -1,0 +1,167 @@
+"""The GRL training loop: exploration schedule, target stream, learning, resume, sweeps, CLI."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import train as train_cli
+from jumpjax import checkpoint, td3, trainer
+from jumpjax.experiment import Experiment
+from jumpjax.run_config import make_config, sweep_grid
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _params(state):
+    return jax.tree.leaves(jax.device_get(state))
+
+
+def test_each_target_is_used_for_six_consecutive_episodes():
+    cfg = make_config("tiny", ["train.batch_jumps=24", "train.chunk_episodes=48", "train.episodes=144"])
+    state = trainer.init_agent(0, cfg)
+    first = np.asarray(trainer.episode_targets(state, cfg))
+    second = np.asarray(trainer.episode_targets(state.replace(episodes=jnp.int32(21)), cfg))
+    for block in range(4):
+        assert np.all(first[6 * block:6 * block + 6] == first[6 * block])
+    assert len({tuple(t) for t in first}) == 4
+    np.testing.assert_array_equal(second[:3], first[21:24])  # the stream continues across batches
+    assert np.all(second[3] != second[2])
+    assert np.all(second[3:9] == second[3])
+
+
+def test_random_exploration_then_noisy_policy():
+    cfg = make_config("tiny", ["train.random_episodes=10"])
+    hp = trainer.make_hparams(cfg)
+    state = trainer.init_agent(0, cfg)
+    obs = trainer.observe(cfg, jnp.asarray(cfg.sim.c0), jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (24, 1)))
+    key = jax.random.PRNGKey(5)
+    actions = np.asarray(trainer.choose_actions(key, state, cfg, hp, obs))
+    act_key, random_key = jax.random.split(key)
+    np.testing.assert_array_equal(actions[:10], np.asarray(td3.random_action(random_key, (24, 5)))[:10])
+    noisy = np.asarray(td3.explore_action(act_key, state.agent.actor_params, obs, hp.td3.expl_noise, cfg.td3))
+    np.testing.assert_array_equal(actions[10:], noisy[10:])
+    later = np.asarray(trainer.choose_actions(key, state.replace(episodes=jnp.int32(10)), cfg, hp, obs))
+    np.testing.assert_array_equal(later, noisy)
+
+
+@pytest.mark.parametrize("before, expected", [(0, 0), (24, 0), (36, 0), (48, 12), (60, 24), (480, 24)])
+def test_one_update_per_episode_after_the_warm_up(before, expected):
+    cfg = make_config("tiny", ["train.random_episodes=60"])  # batches of 24
+    assert int(trainer.updates_due(jnp.int32(before), cfg)) == expected
+
+
+def _run(tmp_path, name, preset="tiny", overrides=(), seeds=(0,), sweep=(), stop_after=None, resume=False):
+    run_dir = str(tmp_path / name)
+    if resume:
+        experiment = Experiment.load(run_dir)
+    else:
+        experiment = Experiment.create(make_config(preset, list(overrides)), run_dir, list(seeds), sweep_grid(list(sweep)))
+    result = experiment.train(resume=resume, stop_after=stop_after, progress=False)
+    return experiment, result
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("runs"), "full")
+
+
+def test_run_directory_contents(full_run):
+    experiment, result = full_run
+    config = json.load(open(os.path.join(experiment.run_dir, "config.json")))
+    assert {"jax", "mujoco", "mjx", "jumpjax", "device"} <= set(config["environment"])
+    agent_dir = os.path.join(experiment.run_dir, "agent_000")
+    rows = open(os.path.join(agent_dir, "metrics.csv")).read().strip().splitlines()
+    assert len(rows) == 1 + 144 // 48
+    assert checkpoint.steps(os.path.join(agent_dir, "checkpoints")) == [48, 96, 144]
+    assert any(f.startswith("events") for f in os.listdir(os.path.join(agent_dir, "tensorboard")))
+    assert result["episodes"] == 144 and result["compile_s"] > 0
+
+
+def test_resume_is_bit_identical(tmp_path, full_run):
+    _, result = _run(tmp_path, "split", stop_after=96)
+    assert result["episodes"] == 96
+    resumed, _ = _run(tmp_path, "split", resume=True)
+    straight, _ = full_run
+    for a, b in zip(_params(straight.state), _params(resumed.state)):
+        np.testing.assert_array_equal(a, b)
+    rows = open(os.path.join(resumed.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["48", "96", "144"]
+
+
+def test_corrupt_and_incompatible_checkpoints_get_clear_errors(tmp_path):
+    experiment, _ = _run(tmp_path, "broken", stop_after=48)
+    step_dir = os.path.join(experiment.run_dir, "agent_000", "checkpoints", "48")
+    config_path = os.path.join(experiment.run_dir, "config.json")
+    config = json.load(open(config_path))
+    config["td3"]["hidden"] = 32  # a network of another size than the one saved
+    json.dump(config, open(config_path, "w"))
+    with pytest.raises(checkpoint.CheckpointError, match="incompatible|does not match"):
+        Experiment.load(experiment.run_dir).train(resume=True, progress=False)
+    config["td3"]["hidden"] = 16
+    json.dump(config, open(config_path, "w"))
+    for root, _, files in os.walk(step_dir):
+        for name in files:
+            with open(os.path.join(root, name), "wb") as f:
+                f.write(b"garbage")
+    with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
+        Experiment.load(experiment.run_dir).train(resume=True, progress=False)
+
+
+def test_sweep_equals_separate_runs(tmp_path):
+    swept, _ = _run(tmp_path, "sweep", overrides=["train.episodes=96"], sweep=["td3.lr=1e-4,1e-3"])
+    for i, lr in enumerate(["1e-4", "1e-3"]):
+        single, _ = _run(tmp_path, f"single{i}", overrides=["train.episodes=96", f"td3.lr={lr}"])
+        for a, b in zip(_params(single.state), _params(swept.state)):
+            np.testing.assert_allclose(a[0], b[i], rtol=1e-5, atol=1e-6)
+    actor = lambda e, i: np.asarray(jax.tree.leaves(e.state.agent.actor_params)[0][i])
+    assert not np.allclose(actor(swept, 0), actor(swept, 1))
+
+
+def test_sharded_seeds_equal_the_single_device_run(tmp_path):
+    """Two agents on two forced host devices give the per-agent results of the unsharded run."""
+    _run(tmp_path, "unsharded", overrides=["train.episodes=96"], seeds=(0, 1))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", PYTHONPATH=ROOT)
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--seeds", "2",
+                          "--set", "train.episodes=96", "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
+                         env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.load(open(tmp_path / "sharded" / "config.json"))["environment"]["device_count"] == 2
+    a = json.load(open(tmp_path / "unsharded" / "result.json"))["eval"]
+    b = json.load(open(tmp_path / "sharded" / "result.json"))["eval"]
+    for key in ("front_mean_rpe", "back_mean_rpe", "n_feasible"):
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "td3.lrr=1e-4"], "unknown config field td3.lrr"),
+    (["--set", "td3.lr=fast"], "bad value for td3.lr"),
+    (["--set", "lr=1e-4"], "section.field=value"),
+    (["--sweep", "td3.hidden=64,128"], "static"),
+    (["--preset", "huge"], "unknown preset"),
+    (["--set", "train.batch_jumps=7"], "multiple of train.batch_jumps"),
+])
+def test_cli_rejects_bad_overrides(tmp_path, capsys, argv, message):
+    assert train_cli.main(argv + ["--run-dir", str(tmp_path / "x")]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_short_run_learns_over_the_random_policy(tmp_path):
+    """A real learning signal at CI size: after 1,500 episodes the deterministic policy lands
+    clearly better than uniform random actions on held-out training-cylinder targets."""
+    experiment, _ = _run(tmp_path, "learn", preset="quick", overrides=[
+        "train.episodes=1500", "train.batch_jumps=250", "train.chunk_episodes=500", "train.eval_every=1500",
+        "train.random_episodes=500", "td3.hidden=64", "td3.lr=1e-3", "train.checkpoint_episodes=1500"])
+    cfg, sim = experiment.cfg, experiment.sim
+    targets = trainer.sample_training_targets(jax.random.PRNGKey(123), 120)
+    hp = jax.tree.map(lambda x: x[0], experiment.hparams)
+    learned = trainer.evaluate(sim, cfg, jax.tree.map(lambda x: x[0], experiment.state.agent.actor_params), hp, targets)
+    random_actions = td3.random_action(jax.random.PRNGKey(7), (120, 5))
+    random_rec = sim.rollout(hp.sim, targets, random_actions).records
+    assert np.mean(learned["records"].reward) > 2 * np.mean(random_rec.reward)
+    assert np.median(learned["rpe"]) < 0.7 * np.median(trainer.metrics.rpe(random_rec.c_end, targets, jnp.asarray(cfg.sim.c0)))

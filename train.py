@@ -1,0 +1,74 @@
+"""Train guided-RL jumping policies (TD3 + Bezier planner) on batched MJX jumps.
+
+  python train.py --preset quick                        # a few minutes on a CPU
+  python train.py --preset paper                        # the reference settings, 100k episodes
+  python train.py --preset paper --seeds 8              # 8 agents in one compiled program
+  python train.py --sweep td3.lr=1e-4,3e-4 --set train.episodes=20000
+  python train.py --resume runs/quick-20261212-101500
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", default="quick", help="paper, quick or tiny (default quick)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="override a config field, e.g. --set td3.lr=3e-4 (repeatable)")
+    parser.add_argument("--seeds", type=int, default=1, help="independent agents per sweep combination")
+    parser.add_argument("--seed", type=int, default=None, help="first seed (default: train.seed)")
+    parser.add_argument("--sweep", action="append", default=[], metavar="SECTION.FIELD=V1,V2",
+                        help="traced hyperparameter values to vmap over (repeatable: Cartesian product)")
+    parser.add_argument("--run-dir", default=None, help="default: runs/<preset>-<time>")
+    parser.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    parser.add_argument("--stop-after", type=int, default=None, metavar="EPISODES",
+                        help="stop (with a checkpoint) once this many episodes are done")
+    parser.add_argument("--float32", action="store_true", help="simulate in float32 (faster on GPU, less faithful)")
+    parser.add_argument("--no-progress", action="store_true")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    import jax
+
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    from jumpjax.experiment import Experiment
+    from jumpjax.run_config import make_config, sweep_grid
+
+    try:
+        if args.resume:
+            if args.overrides or args.sweep or args.seeds != 1:
+                raise ValueError("--resume continues a run with its saved configuration; drop --set/--sweep/--seeds")
+            experiment = Experiment.load(args.resume)
+        else:
+            overrides = list(args.overrides) + (["sim.float64=false"] if args.float32 else [])
+            cfg = make_config(args.preset, overrides)
+            if args.seeds < 1:
+                raise ValueError("--seeds must be >= 1")
+            first = cfg.train.seed if args.seed is None else args.seed
+            run_dir = args.run_dir or os.path.join("runs", f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+            experiment = Experiment.create(cfg, run_dir, list(range(first, first + args.seeds)), sweep_grid(args.sweep))
+    except (ValueError, FileExistsError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"run directory: {experiment.run_dir}")
+    result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
+    print(f"compile {result['compile_s']:.1f} s, training {result['train_s']:.1f} s "
+          f"({result['episodes_per_s']:.0f} episodes/s), {result['episodes']} episodes")
+    if result["eval"]:
+        ev = result["eval"]
+        for i in range(len(ev["front_mean_rpe"])):
+            print(f"agent {i}: front RPE {ev['front_mean_rpe'][i]:.1f}%  back RPE {ev['back_mean_rpe'][i]:.1f}%  "
+                  f"RPE<=10%: {ev['n_feasible'][i]:.0f}/726")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
