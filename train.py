@@ -49,7 +49,7 @@ def main(argv=None):
             experiment = Experiment.load(args.resume)
         else:
             overrides = list(args.overrides) + (["sim.float64=false"] if args.float32 else [])
-            cfg = make_config(args.preset, overrides)
+            cfg = make_config(args.preset, overrides, backend=jax.default_backend())
             if args.seeds < 1:
                 raise ValueError("--seeds must be >= 1")
             first = cfg.train.seed if args.seed is None else args.seed

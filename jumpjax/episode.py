@@ -100,7 +100,7 @@ def start(xp, robot: Robot, action, target, qpos, qvel):
     return plan, target, ep
 
 
-def _thrust_reference(xp, robot: Robot, plan, t, qpos):
+def thrust_reference(xp, robot: Robot, plan, t):
     """Joint references along the Bezier: IK of the CoM curve, velocities through the Jacobian."""
     geo = robot.geometry
     c_ref, cd_ref = planner.bezier(xp, plan, t)
@@ -138,7 +138,7 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     lifted = ep.lifted | liftoff_now
     thrust = active & ~lifted
 
-    q_ref, qd_ref, clipped = _thrust_reference(xp, robot, plan, t, qpos)
+    q_ref, qd_ref, clipped = thrust_reference(xp, robot, plan, t)
     tau_ff_thrust = controller.gravity_feedforward(xp, geo, q, cfg.full_gravity_compensation)
     q0 = xp.asarray(robot.q0_leg, dtype=dtype)
     q_des = xp.where(thrust, q_ref, q0)

@@ -105,13 +105,17 @@ class Experiment:
     def initial_state(self):
         return self._place(_stack([trainer.init_agent(a.seed, self.cfg) for a in self.agents]))
 
-    def latest_checkpoint(self) -> int:
+    def checkpoint_steps(self) -> list[int]:
+        """Episode counts saved for every agent, ascending."""
         per_agent = [checkpoint.steps(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"))
                      for i in range(len(self.agents))]
-        common = set(per_agent[0]).intersection(*per_agent[1:]) if per_agent else set()
+        return sorted(set(per_agent[0]).intersection(*per_agent[1:]))
+
+    def latest_checkpoint(self) -> int:
+        common = self.checkpoint_steps()
         if not common:
             raise checkpoint.CheckpointError(f"{self.run_dir} has no checkpoint common to all agents")
-        return max(common)
+        return common[-1]
 
     def restore(self, step: int):
         like = trainer.init_agent(0, self.cfg)

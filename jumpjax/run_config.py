@@ -68,7 +68,7 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # the reference settings, 100k episodes
+    # the reference settings, 100k episodes (batch size per backend: BACKEND_DEFAULTS)
     "paper": {},
     # a CPU run of a few minutes that visibly learns
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
@@ -78,6 +78,11 @@ PRESETS: dict[str, dict[str, Any]] = {
              "train.random_episodes": 48, "train.eval_every": 48, "train.checkpoint_episodes": (48, 96),
              "train.checkpoint_every": 48, "train.buffer_capacity": 1000, "td3.hidden": 16, "td3.batch_size": 16},
 }
+
+# Jumps per batch where the preset leaves it open. A GPU runs 5000 jumps in about the time of
+# 1000 (the batch loop is latency-bound there), and on one H100 the paper preset reached better
+# RPE with 5000 (results/h100_paper_b5000) than with 1000 (results/h100_paper_b1000).
+BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000}}
 
 _SECTIONS = {"train": ("train", None), "td3": ("td3", "td3_hparams"), "sim": ("sim", "sim_params")}
 
@@ -174,10 +179,12 @@ def sweep_grid(specs: list[str]) -> list[dict[str, float]]:
     return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
 
 
-def make_config(preset: str = "paper", overrides: list[str] = ()) -> RunConfig:
+def make_config(preset: str = "paper", overrides: list[str] = (), backend: str = "cpu") -> RunConfig:
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
-    cfg = apply_overrides(RunConfig(), PRESETS[preset])
+    defaults = {k: v for k, v in BACKEND_DEFAULTS.get(backend, {}).items()
+                if preset == "paper" and k not in PRESETS[preset]}
+    cfg = apply_overrides(RunConfig(), {**defaults, **PRESETS[preset]})
     return apply_overrides(cfg, list(overrides))
 
 

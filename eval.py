@@ -1,0 +1,136 @@
+"""Evaluate trained jumping policies as the paper does, beside the paper's numbers.
+
+  python eval.py runs/quick-20261212-101500             # latest checkpoint, agent 0, 726-target grid, MJX
+  python eval.py RUN --all --all-agents                 # every checkpoint: learning curve, feasibility maps
+  python eval.py RUN --engine both --targets random:64:0  # MJX beside MuJoCo C on 64 training targets
+  python eval.py RUN --oracle --oracle-budget 10:64     # the CEM ceiling of the action space and the gap
+  python eval.py RUN --video 4                          # a video of the first 4 jumps
+
+Writes to RUN/eval (or --out): targets_ep<E>_agent<K>_<engine>.csv per evaluation, summary.json,
+report.md, figures (PNG and PDF) and videos.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dir", metavar="RUN_DIR")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--step", type=int, default=None, help="checkpoint (training episodes); default the latest")
+    which.add_argument("--all", action="store_true", help="every saved checkpoint, with the learning curve")
+    agents = parser.add_mutually_exclusive_group()
+    agents.add_argument("--agent", type=int, default=0, help="agent index in the run (default 0)")
+    agents.add_argument("--all-agents", action="store_true")
+    parser.add_argument("--targets", default="grid", help="grid (default), random:N:SEED, or a CSV file of x, y, z")
+    parser.add_argument("--engine", choices=("mjx", "mujoco", "both"), default="mjx",
+                        help="MJX (default), MuJoCo C, or both side by side")
+    parser.add_argument("--oracle", action="store_true", help="also run the per-target CEM oracle")
+    parser.add_argument("--oracle-budget", default="10:64", metavar="ITERS:POP",
+                        help="CEM iterations and population per target (default 10:64)")
+    parser.add_argument("--video", type=int, default=0, metavar="N", help="render the first N evaluated jumps")
+    parser.add_argument("--gl-backend", default=None, help="egl, osmesa or glfw (default: automatic)")
+    parser.add_argument("--out", default=None, help="output directory (default RUN_DIR/eval)")
+    parser.add_argument("--no-progress", action="store_true")
+    return parser.parse_args(argv)
+
+
+def _budget(text):
+    try:
+        iterations, population = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--oracle-budget {text!r}: expected ITERS:POP, two integers") from None
+    if iterations < 1 or population < 2:
+        raise ValueError(f"--oracle-budget {text!r}: need ITERS >= 1 and POP >= 2")
+    return iterations, population
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from tqdm.auto import tqdm
+
+    from jumpjax import evaluation, model, render
+    from jumpjax.experiment import Experiment
+    from jumpjax.policy import Policy
+    from jumpjax.targets import load_targets
+
+    try:
+        if not os.path.isdir(args.run_dir):
+            raise FileNotFoundError(f"run directory {args.run_dir} not found")
+        experiment = Experiment.load(args.run_dir)
+        targets = load_targets(args.targets)
+        saved = experiment.checkpoint_steps()
+        if not saved:
+            raise ValueError(f"{args.run_dir} has no checkpoint common to all agents")
+        steps = saved if args.all else [saved[-1] if args.step is None else args.step]
+        if steps[0] not in saved:
+            raise ValueError(f"no checkpoint at step {steps[0]} in {args.run_dir}; saved: {saved}")
+        agents = list(range(len(experiment.agents))) if args.all_agents else [args.agent]
+        if not 0 <= agents[0] < len(experiment.agents):
+            raise ValueError(f"--agent {args.agent}: {args.run_dir} has {len(experiment.agents)} agent(s)")
+        budget = _budget(args.oracle_budget) if args.oracle else None
+        if args.video < 0:
+            raise ValueError("--video N needs N >= 0")
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+    out = args.out or os.path.join(args.run_dir, "eval")
+    engines = evaluation.ENGINES if args.engine == "both" else (args.engine,)
+    results = []
+    bar = tqdm(total=len(steps) * len(agents) * len(engines), unit="eval", dynamic_ncols=True,
+               disable=args.no_progress or len(steps) * len(agents) * len(engines) == 1)
+    for step in steps:
+        state = experiment.restore(step)
+        for agent in agents:
+            policy = Policy.from_state(experiment, state, agent)
+            for engine in engines:
+                result = evaluation.evaluate_policy(policy, targets, engine)
+                evaluation.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}_{engine}.csv"))
+                results.append(result)
+                s = result["summary"]
+                bar.write(f"{step} episodes, agent {agent}, {evaluation.ENGINE_NAMES[engine]}: "
+                          f"front {s['front_mean_rpe']:.1f} %, back {s['back_mean_rpe']:.1f} %, "
+                          f"RPE <= 10 %: {s['n_feasible']}/{len(targets)} ({result['seconds']:.1f} s)")
+                bar.update()
+    bar.close()
+    oracle_result = None
+    if budget:
+        oracle_policy = Policy.from_state(experiment, state, agents[0])
+        print(f"oracle: CEM {budget[0]} x {budget[1]} episodes per target on {len(targets)} targets")
+        oracle_result = evaluation.run_oracle(oracle_policy, targets, *budget)
+        s = oracle_result["summary"]
+        print(f"oracle: front {s['front_mean_rpe']:.1f} %, back {s['back_mean_rpe']:.1f} %, "
+              f"RPE <= 10 %: {s['n_feasible']}/{len(targets)} ({oracle_result['seconds']:.1f} s "
+              f"after a compile of {oracle_result['compile_s']:.0f} s)")
+    report = evaluation.build_report(args.run_dir, args.targets, results, oracle_result)
+    written = [evaluation.write_json(report, os.path.join(out, "summary.json")),
+               evaluation.write_markdown(report, os.path.join(out, "report.md"))]
+    if args.all:
+        written += evaluation.write_learning_curves(results, os.path.basename(os.path.normpath(args.run_dir)), out)
+    written += evaluation.write_feasibility_maps(results, out)
+    print("\n".join(["wrote:"] + [f"  {p}" for p in written]))
+    if args.video:
+        last = results[-1]
+        jumps = list(zip(last["per_target"]["target"][:args.video], last["per_target"]["action"][:args.video]))
+        try:
+            path, _ = render.render_jumps(model.load(experiment.cfg.sim), jumps,
+                                          os.path.join(out, f"jumps_ep{last['step']}_agent{last['agent']:03d}.mp4"),
+                                          params=Policy.from_state(experiment, state, last["agent"]).hparams.sim,
+                                          backend=args.gl_backend)
+        except (render.NoGLBackend, ValueError) as err:
+            print(f"error: video: {err}", file=sys.stderr)
+            return 1
+        print(f"  {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,107 @@
+"""A trained policy for inference: target -> action, lift-off state and thrust references.
+
+``Policy.load`` reads one agent of a run directory. ``act`` is the trainer's deterministic
+policy (``td3.policy`` on ``trainer.observe``), jitted for one target (3,) or a batch (N, 3).
+``plan`` adds what the robot would execute: the physical action, the commanded lift-off state,
+the Bezier CoM reference and the joint references of the thrust, computed by the very planner
+and episode functions the simulator runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jumpjax import episode, model, planner, td3, trainer
+from jumpjax.run_config import RunConfig
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _act(cfg: RunConfig, actor_params, targets):
+    c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
+    return td3.policy(actor_params, trainer.observe(cfg, c0, targets), cfg.td3)
+
+
+@functools.lru_cache(maxsize=8)
+def _planner(cfg: RunConfig):
+    """Jitted (actor_params, target) -> references on a fixed 1 ms grid up to the longest thrust."""
+    robot = model.load(cfg.sim).robot
+    ranges = cfg.sim.action_ranges
+    n_steps = round(ranges[0][1] / episode.DT) + 1
+
+    def plan(actor_params, target):
+        action = _act(cfg, actor_params, target)
+        sim_action = action.astype(target.dtype)  # the simulator plans in its own dtype
+        plan = planner.make_plan(jnp, sim_action, target, jnp.asarray(cfg.sim.c0, dtype=target.dtype), ranges)
+        t = jnp.arange(n_steps, dtype=target.dtype) * episode.DT
+        com, com_velocity = jax.vmap(lambda s: planner.bezier(jnp, plan, s))(t)
+        q, qd, clipped = jax.vmap(lambda s: episode.thrust_reference(jnp, robot, plan, s))(t)
+        return dict(action=action, physical=planner.action_to_physical(jnp, sim_action, ranges),
+                    c_lo=plan.c_lo, cd_lo=plan.cd_lo, bezier_points=plan.points, t=t, com=com,
+                    com_velocity=com_velocity, q=q, qd=qd, ik_clipped=clipped, thrust=t <= plan.t_thrust)
+
+    return jax.jit(plan)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Policy:
+    """One agent's actor with the run configuration and traced parameters it was trained with."""
+
+    cfg: RunConfig  # the run's configuration (static parts are shared by its agents)
+    actor_params: object
+    hparams: trainer.Hparams  # this agent's traced values (a sweep's overrides included)
+    step: int | None = None  # training episodes of the checkpoint (None: untrained)
+    agent: int = 0
+
+    @staticmethod
+    def load(run, step: int | None = None, agent: int = 0) -> "Policy":
+        """Agent ``agent`` of a run directory (or loaded ``Experiment``) at checkpoint ``step``
+        (default: the latest checkpoint common to all agents)."""
+        from jumpjax.experiment import Experiment
+
+        experiment = run if isinstance(run, Experiment) else Experiment.load(run)
+        step = experiment.latest_checkpoint() if step is None else step
+        return Policy.from_state(experiment, experiment.restore(step), agent)
+
+    @staticmethod
+    def from_state(experiment, state, agent: int = 0) -> "Policy":
+        """Agent ``agent`` of a stacked ``AgentState`` (as ``Experiment.restore`` returns)."""
+        if not 0 <= agent < len(experiment.agents):
+            raise ValueError(f"agent {agent} out of range: {experiment.run_dir} has {len(experiment.agents)} agent(s)")
+        pick = lambda tree: jax.tree.map(lambda x: x[agent], tree)
+        return Policy(experiment.cfg, pick(state.agent.actor_params), pick(experiment.hparams),
+                      int(np.asarray(state.episodes)[agent]), agent)
+
+    @staticmethod
+    def untrained(cfg: RunConfig, seed: int = 0) -> "Policy":
+        """A freshly initialised actor (for timing and tests: the cost does not depend on weights)."""
+        return Policy(cfg, trainer.init_agent(seed, cfg).agent.actor_params, trainer.make_hparams(cfg))
+
+    def act(self, targets):
+        """Actions in [-1, 1]^5, float32: (5,) for a target (3,), (N, 5) for targets (N, 3)."""
+        targets = jnp.asarray(targets, dtype=jnp.result_type(float))
+        if targets.shape[-1:] != (3,) or targets.ndim > 2:
+            raise ValueError(f"targets must have shape (3,) or (N, 3), got {targets.shape}")
+        return _act(self.cfg, self.actor_params, targets)
+
+    def plan(self, target) -> dict:
+        """The jump the policy commands for one target, as numpy arrays.
+
+        action (5,) in [-1, 1]; physical (5,) = (T_th [s], theta, r [m], theta_v, r_v [m/s]);
+        c_lo, cd_lo the commanded lift-off CoM position and velocity; bezier_points (4, 3);
+        and, at the 1 ms control steps of the thrust (t in [0, T_th]): com and com_velocity,
+        the Bezier CoM reference, and q, qd, ik_clipped, the joint references that the
+        episode's PD tracks (IK of the CoM reference, velocities through the foot Jacobian).
+        """
+        target = jnp.asarray(target, dtype=jnp.result_type(float))
+        if target.shape != (3,):
+            raise ValueError(f"plan takes one target of shape (3,), got {target.shape}")
+        out = jax.device_get(_planner(self.cfg)(self.actor_params, target))
+        thrust = out.pop("thrust")
+        for name in ("t", "com", "com_velocity", "q", "qd", "ik_clipped"):
+            out[name] = out[name][thrust]
+        return out
