@@ -50,10 +50,10 @@ def summarize_jumps(targets, c_end, physical, reward, c0) -> dict:
 def evaluate_policy(policy: Policy, targets, engine: str = "mjx") -> dict:
     """Deterministic jumps of ``policy`` to targets (N, 3) in engine 'mjx' or 'mujoco'.
 
-    Returns step, agent, engine, seconds (actions and jumps; the first MJX call of a batch shape
-    includes its compile), per_target (target, action,
-    physical, rpe and every JumpRecord field: c_end, costs, reward, flags, ...) and summary
-    (``summarize_jumps`` plus n_<flag> counts).
+    Returns step, agent, engine, seconds (actions and jumps; the first MJX call of a batch
+    shape includes its compile), per_target (target, action, physical, rpe and every JumpRecord
+    field: c_end, costs, reward, flags, ...) and summary (``summarize_jumps`` plus n_<flag>
+    counts). Both engines jump the same actions, so their difference is the physics alone.
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")

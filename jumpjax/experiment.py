@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 from jumpjax import __version__, checkpoint, trainer
 from jumpjax.run_config import RunConfig, apply_overrides, dumps, from_dict
 from jumpjax.simulator import Simulator
+from jumpjax.targets import load_targets
 
 METRIC_FIELDS = ("episodes", "wall_s", "reward", "distance", "rpe", "feasible", "touchdown", "aborted",
                  "singular", "critic_loss", "actor_loss", "q_mean", "updates", "physics_steps",
@@ -63,7 +64,8 @@ class Experiment:
         self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
         self.mesh = self._mesh(len(agents))
         self._chunk = jax.jit(jax.vmap(lambda s, h: trainer.train_chunk(self.sim, cfg, s, h)), donate_argnums=0)
-        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.sim, cfg, p, h)["summary"]))
+        eval_targets = load_targets(cfg.train.eval_targets)
+        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.sim, cfg, p, h, eval_targets)["summary"]))
 
     # ---- construction -------------------------------------------------------------------
     @staticmethod

@@ -22,6 +22,7 @@ from jumpjax.run_config import RunConfig
 
 @functools.partial(jax.jit, static_argnums=0)
 def _act(cfg: RunConfig, actor_params, targets):
+    """The trainer's deterministic action: ``td3.policy`` on ``trainer.observe`` from c0."""
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
     return td3.policy(actor_params, trainer.observe(cfg, c0, targets), cfg.td3)
 

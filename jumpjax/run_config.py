@@ -36,6 +36,7 @@ class TrainConfig:
     checkpoint_episodes: tuple[int, ...] = MILESTONES  # kept checkpoints (first chunk at or after)
     checkpoint_every: int = 10_000  # also a rolling 'latest' checkpoint for --resume
     normalize_obs: bool = False  # affine map of (c0, c_tg) onto roughly [-1, 1]
+    eval_targets: str = "grid"  # the 726-point test grid, 'random:N:SEED' or a CSV file of x, y, z
     seed: int = 0
 
     def __post_init__(self):
@@ -76,7 +77,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # CI-sized smoke run
     "tiny": {"train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
              "train.random_episodes": 48, "train.eval_every": 48, "train.checkpoint_episodes": (48, 96),
-             "train.checkpoint_every": 48, "train.buffer_capacity": 1000, "td3.hidden": 16, "td3.batch_size": 16},
+             "train.checkpoint_every": 48, "train.buffer_capacity": 1000, "train.eval_targets": "random:24:0", "td3.hidden": 16, "td3.batch_size": 16},
 }
 
 # Jumps per batch where the preset leaves it open. A GPU runs 5000 jumps in about the time of

@@ -4,7 +4,6 @@ the outputs have the right rows and keys, MJX and MuJoCo C both run, bad inputs 
 
 import csv
 import json
-import os
 
 import jax
 import jax.numpy as jnp
@@ -129,18 +128,25 @@ def test_bad_inputs_exit_with_2(run, tmp_path, capsys, make_args, message):
     assert not (tmp_path / "out").exists()
 
 
-def test_oracle_gap_is_policy_minus_oracle():
+def test_summaries_and_oracle_gap_on_a_synthetic_result(tmp_path):
     grid = np.array([[0.3, 0.0, 0.3], [-0.3, 0.0, 0.3], [0.0, 0.3, 0.4]])
-    policy_rpe, oracle_rpe = np.array([0.5, 0.2, 0.05]), np.array([0.1, 0.08, 0.04])
-    per_target = dict(target=grid, rpe=policy_rpe)
-    result = dict(step=96, agent=0, engine="mjx", seconds=1.0, per_target=per_target,
-                  summary=metrics.summarize(policy_rpe, grid))
+    policy_rpe, oracle_rpe = np.array([0.5, 0.2, 0.05]), np.array([0.12, 0.08, 0.04])
+    c0 = np.asarray(make_config("tiny").sim.c0)
+    c_end = grid + policy_rpe[:, None] * np.linalg.norm(grid - c0, axis=1, keepdims=True) * np.array([0.0, 0.0, 1.0])
+    physical = planner.action_to_physical(np, np.zeros((3, 5)))
+    summary = evaluation.summarize_jumps(grid, c_end, physical, np.array([0.0, 10.0, 20.0]), c0)
+    assert (summary["n_zero_reward"], summary["reward_mean"]) == (1, 10.0)
+    assert summary["t_th_median"] == pytest.approx(0.6) and summary["front_mean_rpe"] == pytest.approx(27.5)
+    per_target = dict(target=grid, rpe=metrics.rpe(c_end, grid, c0))
+    result = dict(step=96, agent=0, engine="mjx", seconds=1.0, per_target=per_target, summary=summary)
     oracle_result = dict(summary=metrics.summarize(oracle_rpe, grid), seconds=2.0, compile_s=1.0, device="cpu", budget=16)
     report = evaluation.build_report("run", "file", [result], oracle_result)
     gap = report["oracle"]["gaps"][0]
     assert gap["front_mean_rpe"] == pytest.approx(100 * (0.5 + 0.05) / 2 - 100 * (0.12 + 0.04) / 2)
     assert gap["back_mean_rpe"] == pytest.approx(100 * (0.2 + 0.05) / 2 - 100 * (0.08 + 0.04) / 2)
     assert gap["n_feasible"] == 1 - 2
+    text = evaluation.write_markdown(report, tmp_path / "report.md").read_text()
+    assert "Policy minus oracle" in text and "| 96 | 0 | MJX | +" in text
 
 
 def test_paper_summary_recomputes_the_published_numbers():

@@ -156,7 +156,8 @@ def test_short_run_learns_over_the_random_policy(tmp_path):
     clearly better than uniform random actions on held-out training-cylinder targets."""
     experiment, _ = _run(tmp_path, "learn", preset="quick", overrides=[
         "train.episodes=1500", "train.batch_jumps=250", "train.chunk_episodes=500", "train.eval_every=1500",
-        "train.random_episodes=500", "td3.hidden=64", "td3.lr=1e-3", "train.checkpoint_episodes=1500"])
+        "train.random_episodes=500", "td3.hidden=64", "td3.lr=1e-3", "train.checkpoint_episodes=1500",
+        "train.eval_targets=random:24:1"])
     cfg, sim = experiment.cfg, experiment.sim
     targets = trainer.sample_training_targets(jax.random.PRNGKey(123), 120)
     hp = jax.tree.map(lambda x: x[0], experiment.hparams)
