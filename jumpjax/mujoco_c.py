@@ -14,21 +14,27 @@ from jumpjax.config import SimConfig, SimParams
 from jumpjax.model import load
 
 
-def _numpy_params(params: SimParams) -> SimParams:
+def numpy_params(params: SimParams) -> SimParams:
+    """SimParams as float64 numpy scalars/arrays, for the numpy episode logic."""
     return SimParams(**{k: np.asarray(v, dtype=np.float64) for k, v in vars(params).items()})
 
 
-def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
-    """One jump in MuJoCo C; returns a record with numpy fields."""
+def steps(monopod, params: SimParams, target, action, every: int = 1):
+    """Steps one jump in MuJoCo C; yields the live MjData before every ``every``-th step and at the end.
+
+    The generator's return value (``StopIteration.value``) is the episode's ``JumpRecord``.
+    """
     robot, model = monopod.robot, monopod.model
     data = monopod.new_data()
     target = np.asarray(target, dtype=np.float64)
-    action = np.asarray(action, dtype=np.float64)
-    plan, target, ep = episode.start(np, robot, action, target, data.qpos.copy(), data.qvel.copy())
+    plan, target, ep = episode.start(np, robot, np.asarray(action, dtype=np.float64), target,
+                                     data.qpos.copy(), data.qvel.copy())
     platform = episode.platform_position(np, robot, target)
-    for _ in range(robot.cfg.max_steps):
+    for k in range(robot.cfg.max_steps):
         if ep.done:
             break
+        if k % every == 0:
+            yield data
         force = data.qfrc_constraint[:3].copy()  # net contact force, as in the MJX engine
         ep, tau, apex_now = episode.control(np, robot, params, plan, target, ep,
                                             data.qpos.copy(), data.qvel.copy(), force)
@@ -38,7 +44,18 @@ def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
             data.mocap_pos[0] = platform
         data.ctrl[:] = tau
         mujoco.mj_step(model, data)
+    yield data
     return episode.finish(np, robot, params, plan, target, ep)
+
+
+def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
+    """One jump in MuJoCo C; returns a record with numpy fields."""
+    stepper = steps(monopod, params, target, action, every=monopod.robot.cfg.max_steps + 1)
+    try:
+        while True:
+            next(stepper)
+    except StopIteration as stop:
+        return stop.value
 
 
 def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig()) -> episode.JumpRecord:
@@ -47,6 +64,6 @@ def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig()) -
     if targets.ndim != 2 or targets.shape[1] != 3 or actions.shape != (targets.shape[0], 5):
         raise ValueError(f"expected targets (B, 3) and actions (B, 5), got {targets.shape} and {actions.shape}")
     monopod = load(cfg)
-    params = _numpy_params(params)
+    params = numpy_params(params)
     records = [jump(monopod, params, g, a) for g, a in zip(targets, actions)]
     return episode.JumpRecord(*(np.stack(field) for field in zip(*records)))

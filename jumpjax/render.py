@@ -21,7 +21,7 @@ import numpy as np
 
 from jumpjax import episode
 from jumpjax.config import SimParams
-from jumpjax.mujoco_c import _numpy_params
+from jumpjax.mujoco_c import numpy_params, steps
 
 BACKENDS = ("egl", "osmesa", "glfw")
 TARGET_RADIUS = 0.015  # [m], drawn as a sphere at the target CoM
@@ -76,36 +76,6 @@ def _add_marker(scene, position):
     scene.ngeom += 1
 
 
-def replay(monopod, params: SimParams, target, action, every=1):
-    """Steps one jump exactly as ``mujoco_c.jump`` does; yields data at every `every`-th step.
-
-    Yields the MjData (live, not a copy) before each kept step and once more at the end; its
-    return value (``StopIteration.value``) is the episode's JumpRecord.
-    """
-    robot, model = monopod.robot, monopod.model
-    data = monopod.new_data()
-    target = np.asarray(target, dtype=np.float64)
-    plan, target, ep = episode.start(np, robot, np.asarray(action, dtype=np.float64), target,
-                                     data.qpos.copy(), data.qvel.copy())
-    platform = episode.platform_position(np, robot, target)
-    for k in range(robot.cfg.max_steps):
-        if ep.done:
-            break
-        if k % every == 0:
-            yield data
-        force = data.qfrc_constraint[:3].copy()
-        ep, tau, apex_now = episode.control(np, robot, params, plan, target, ep,
-                                            data.qpos.copy(), data.qvel.copy(), force)
-        if ep.done:
-            break
-        if apex_now:
-            data.mocap_pos[0] = platform
-        data.ctrl[:] = tau
-        mujoco.mj_step(model, data)
-    yield data
-    return episode.finish(np, robot, params, plan, target, ep)
-
-
 def _write_video(frames, out_path, fps):
     """MP4 through imageio-ffmpeg when it is installed and out_path ends in .mp4, else a GIF
     through Pillow at out_path with the suffix .gif. Returns the written path."""
@@ -142,10 +112,10 @@ def _film(monopod, params, jumps, render_context, width, height, every, hold_fra
     frames, records = [], []
     for target, action in jumps:
         camera = _camera(monopod, target)
-        steps = replay(monopod, params, target, action, every)
+        stepper = steps(monopod, params, target, action, every)
         while True:
             try:
-                data = next(steps)
+                data = next(stepper)
             except StopIteration as end:
                 records.append(end.value)
                 break
@@ -179,7 +149,7 @@ def render_jumps(monopod, jumps, out_path, width=320, height=240, fps=30, backen
     try:
         render_context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         try:
-            frames, records = _film(monopod, _numpy_params(params), jumps, render_context,
+            frames, records = _film(monopod, numpy_params(params), jumps, render_context,
                                     width, height, every, round(hold * fps))
         finally:
             render_context.free()

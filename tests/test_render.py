@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image, ImageSequence
 
-from jumpjax import SimConfig, SimParams, model, mujoco_c, render
+from jumpjax import kinematics, SimConfig, SimParams, model, mujoco_c, render
 
 SHORT = SimConfig(timeout=0.4)  # at most 402 steps: a short episode
 TARGET = np.array([0.3, 0.1, 0.32])
@@ -41,21 +41,21 @@ def test_marker_is_appended_to_the_scene(monopod):
     assert geom.type == mujoco.mjtGeom.mjGEOM_SPHERE and geom.size[0] == pytest.approx(render.TARGET_RADIUS)
 
 
-def test_replay_is_the_mujoco_c_jump(monopod):
-    params = mujoco_c._numpy_params(SimParams())
-    steps = render.replay(monopod, params, TARGET, ACTION, every=50)
-    yielded = 0
+def test_replay_yields_every_nth_step_and_ends_at_the_record(monopod):
+    params = mujoco_c.numpy_params(SimParams())
+    stepper = mujoco_c.steps(monopod, params, TARGET, ACTION, every=50)
+    yielded, last = 0, None
     while True:
         try:
-            next(steps)
+            last = next(stepper)
             yielded += 1
         except StopIteration as end:
             record = end.value
             break
-    expected = mujoco_c.jump(monopod, params, TARGET, ACTION)
-    for name, value in expected._asdict().items():
-        np.testing.assert_array_equal(getattr(record, name), value, err_msg=name)
     assert yielded == -(-int(record.steps) // 50) + 1  # every 50th step, then the final state
+    c_end, _ = kinematics.com(np, monopod.geometry, last.qpos, last.qvel)
+    np.testing.assert_allclose(c_end, record.c_end, atol=1e-12)
+
 
 
 def test_render_one_short_jump(tmp_path, monopod):
