@@ -1,6 +1,7 @@
 """Shared fixtures: float64 JAX (the simulator's default) and one compiled rollout per batch size."""
 
 import functools
+import os
 import tempfile
 
 import jax
@@ -9,6 +10,13 @@ jax.config.update("jax_enable_x64", True)
 # identical programs compiled by several tests (e.g. resumed runs) are loaded from disk
 jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="jumpjax-xla-"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+from jumpjax import paper_results  # noqa: E402
+
+# on a clean clone (CI) the shared reference folder is absent: use the copy kept under tests/
+if not paper_results.paper_results_dir().is_dir():
+    os.environ.setdefault(paper_results.PAPER_RESULTS_ENV_VAR,
+                          os.path.join(os.path.dirname(__file__), "data", "paper_results"))
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

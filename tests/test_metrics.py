@@ -209,8 +209,8 @@ def test_paper_curve_of_the_default_network_matches_the_readme_table():
 
 
 def test_paper_curve_of_the_half_network_from_the_shared_folder():
-    if not paper_results.paper_results_dir().is_dir():
-        pytest.skip(f"paper results folder {paper_results.paper_results_dir()} absent (half-network files not copied)")
+    if not (paper_results.paper_results_dir() / "grl_L128_ep100000.csv").is_file():
+        pytest.skip(f"half-network results absent from {paper_results.paper_results_dir()} (not copied to tests/data)")
     curve = paper_results.paper_curve(128)
     np.testing.assert_array_equal(curve["episodes"], list(PAPER_CURVE_128))
     for i, (front, back, feasible) in enumerate(PAPER_CURVE_128.values()):
