@@ -66,7 +66,7 @@ def main(argv=None):
         ev = result["eval"]
         for i in range(len(ev["front_mean_rpe"])):
             print(f"agent {i}: front RPE {ev['front_mean_rpe'][i]:.1f}%  back RPE {ev['back_mean_rpe'][i]:.1f}%  "
-                  f"RPE<=10%: {ev['n_feasible'][i]:.0f}/726")
+                  f"RPE<=10%: {ev['n_feasible'][i]:.0f} (eval targets: {experiment.cfg.train.eval_targets})")
     return 0
 
 

@@ -1,0 +1,38 @@
+"""Learning curves of the recorded runs in results/ beside the paper's (figures.learning_curve).
+
+  python bench/plot_results.py --out results/learning_curve
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import os
+
+from jumpjax import figures
+
+RUNS = {
+    "H100, batch 5000": ["results/h100_paper_b5000/metrics.csv"],
+    "H100, batch 1000": ["results/h100_paper_b1000/metrics.csv"],
+    "H100, 8 seeds in one program (6 logs kept)": sorted(glob.glob("results/h100_paper_8seeds/metrics_agent_*.csv")),
+    "CPU quick": ["results/cpu_quick/metrics.csv"],
+}
+
+
+def evaluations(path):
+    """(episodes, front, back, n_feasible) at the rows of metrics.csv that hold an evaluation."""
+    rows = [r for r in csv.DictReader(open(path)) if r["eval_front_rpe"]]
+    return tuple([float(r[k]) for r in rows] for k in ("episodes", "eval_front_rpe", "eval_back_rpe", "eval_n_feasible"))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", default="results/learning_curve")
+    args = parser.parse_args()
+    runs = {name: [evaluations(p) for p in paths] for name, paths in RUNS.items() if paths and all(map(os.path.exists, paths))}
+    print("\n".join(map(str, figures.learning_curve(runs, args.out))))
+
+
+if __name__ == "__main__":
+    main()
