@@ -50,7 +50,7 @@ class SimConfig:
 
     @property
     def max_steps(self) -> int:
-        return int(round(self.timeout / 0.001)) + 2
+        return int(round(self.timeout / 0.001)) + 2  # 0.001 s: the MJCF timestep (episode.DT)
 
 
 @struct.dataclass
