@@ -116,7 +116,7 @@ def _parse_value(key: str, text: str, default: Any) -> Any:
             items = [s for s in text.replace("(", "").replace(")", "").split(",") if s.strip()]
             kind = type(default[0]) if default and not isinstance(default[0], tuple) else float
             return tuple(kind(s) for s in items)
-        if default is None or isinstance(default, (float, int)):
+        if default is None:
             return None if text.lower() == "none" else float(text)
         return text
     except ValueError as err:
