@@ -33,11 +33,22 @@ def parse_args(argv=None):
     return parser.parse_args(argv)
 
 
+def _saved_float32(run_dir: str) -> bool:
+    """Whether a saved run simulates in float32 (so a resumed run keeps its precision)."""
+    import json
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return json.load(f)["sim"]["float64"] is False
+    except (OSError, ValueError, KeyError, TypeError):
+        return False  # Experiment.load reports the problem clearly
+
+
 def main(argv=None):
     args = parse_args(argv)
     import jax
 
-    if not args.float32:
+    if not (_saved_float32(args.resume) if args.resume else args.float32):
         jax.config.update("jax_enable_x64", True)
     from jumpjax.experiment import Experiment
     from jumpjax.run_config import make_config, sweep_grid

@@ -166,3 +166,11 @@ def test_short_run_learns_over_the_random_policy(tmp_path):
     random_rec = sim.rollout(hp.sim, targets, random_actions).records
     # the reward is the objective; RPE needs more episodes (after 1,500 many targets still abort)
     assert np.mean(learned["records"].reward) > 2 * np.mean(random_rec.reward)
+
+
+def test_resume_keeps_the_saved_precision(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps({"sim": {"float64": False}}))
+    assert train_cli._saved_float32(str(tmp_path))
+    (tmp_path / "config.json").write_text(json.dumps({"sim": {"float64": True}}))
+    assert not train_cli._saved_float32(str(tmp_path))
+    assert not train_cli._saved_float32(str(tmp_path / "missing"))
