@@ -104,7 +104,7 @@ def run_oracle(policy: Policy, targets, iterations=10, population=64, seed=0) ->
 # ---- the paper's numbers ----------------------------------------------------------------
 def paper_summary(episodes: int, layer: int = PAPER_LAYER) -> dict:
     """``summarize_jumps`` of the authors' published test results at a checkpoint."""
-    run = paper_results.load_grl(paper_results.paper_results_dir() / f"grl_L{layer}_ep{episodes}.csv")
+    run = paper_results.load_grl(paper_results.grl_path(layer, episodes))
     return summarize_jumps(run["target"], run["c_end"], planner.action_to_physical(np, run["action"]),
                            run["reward"], run["c0"])
 

@@ -30,6 +30,11 @@ def paper_results_dir():
     return Path(os.environ.get(PAPER_RESULTS_ENV_VAR) or PAPER_RESULTS_DIR)
 
 
+def grl_path(layer, episodes, directory=None):
+    """The authors' GRL results file of one network width and checkpoint."""
+    return Path(directory if directory is not None else paper_results_dir()) / f"grl_L{layer}_ep{episodes}.csv"
+
+
 def load_grl(path):
     """One GRL checkpoint's test results, one row per test target.
 

@@ -16,15 +16,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jumpjax import episode, model, planner, td3, trainer
+from jumpjax import episode, model, planner, trainer
 from jumpjax.run_config import RunConfig
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _act(cfg: RunConfig, actor_params, targets):
-    """The trainer's deterministic action: ``td3.policy`` on ``trainer.observe`` from c0."""
-    c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
-    return td3.policy(actor_params, trainer.observe(cfg, c0, targets), cfg.td3)
+_act = jax.jit(trainer.greedy_actions, static_argnums=0)  # the trainer's deterministic action
 
 
 @functools.lru_cache(maxsize=8)

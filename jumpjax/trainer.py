@@ -144,11 +144,17 @@ def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
                         length=cfg.train.iterations_per_chunk)
 
 
+def greedy_actions(cfg: RunConfig, actor_params, targets):
+    """The deterministic policy's actions for targets (..., 3), observed from c0."""
+    c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
+    return td3.policy(actor_params, observe(cfg, c0, targets), cfg.td3)
+
+
 def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hp: Hparams, targets=None):
     """Deterministic policy on a target set (default: the 726-point test grid)."""
     targets = jnp.asarray(test_grid() if targets is None else targets, dtype=jnp.result_type(float))
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
-    actions = td3.policy(actor_params, observe(cfg, c0, targets), cfg.td3)
+    actions = greedy_actions(cfg, actor_params, targets)
     records = sim.rollout(hp.sim, targets, actions).records
     rpe = metrics.rpe(records.c_end, targets, c0)
     return dict(actions=actions, records=records, rpe=rpe, summary=metrics.summarize(rpe, targets))
