@@ -1,0 +1,264 @@
+"""The FDDP baseline on a target set: solve, replay in MuJoCo C, and compare with the authors' FDDP.
+
+  python bench/fddp.py --targets grid --workers 2 --out results/fddp_grid
+  python bench/fddp.py --targets random:20:0 --out /tmp/fddp_random
+  python bench/fddp.py --targets grid --every 6 --out results/fddp_grid   # a stratified subset
+
+Targets run in parallel worker processes; each finished target is appended to OUT/targets.csv at
+once, so an interrupted run resumes from it (same command). OUT/summary.json and OUT/report.md
+hold the front/back mean RPE (the project's CoM metric and the reference's foot metric), the
+feasible count and the mean solve time, beside the authors' published FDDP results (computed on
+the same targets when the set is the grid or a subset of it). Needs the extra: pip install -e ".[fddp]".
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import multiprocessing
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_OUT = "results/fddp_grid"
+PAPER_QUOTED = {"front_mean_rpe": 16.0, "back_mean_rpe": 51.7, "n_feasible": 165,
+                "front_mean_solve_time": 7.6, "back_mean_solve_time": 17.0}
+_ROBOT = None  # one PinocchioMonopod per worker process
+
+
+def select_targets(spec, every=1):
+    """(indices into the spec's target list, targets), every ``every``-th one; ValueError if malformed."""
+    from jumpjax.baselines import fddp
+    from jumpjax.targets import load_targets
+
+    if every < 1:
+        raise ValueError(f"--every must be a positive integer, got {every}")
+    targets = np.asarray(load_targets(spec), dtype=float)
+    if targets.ndim != 2 or targets.shape[1] != 3:
+        raise ValueError(f"targets {spec!r}: expected (N, 3) x, y, z rows, got shape {targets.shape}")
+    indices = np.arange(0, len(targets), every)
+    robot = fddp.PinocchioMonopod()
+    x0 = fddp.start_state(robot)
+    for i in indices:
+        try:
+            fddp.plan_jump(robot, x0, targets[i])
+        except ValueError as error:
+            raise ValueError(f"target #{i} of {spec!r}: {error}") from None
+    return indices, targets[indices]
+
+
+def _init_worker():
+    global _ROBOT
+    from jumpjax.baselines import fddp
+
+    _ROBOT = fddp.PinocchioMonopod()
+
+
+def _evaluate(job):
+    from jumpjax.baselines import fddp
+
+    index, target, max_iterations = job
+    return fddp.evaluate(index, target, _ROBOT, max_iterations=max_iterations)
+
+
+def read_rows(path):
+    """Rows of an existing per-target CSV, as dicts of floats (booleans as 0/1)."""
+    if not path.is_file():
+        return []
+    with path.open() as file:
+        reader = csv.DictReader(file)
+        return [{k: _number(v) for k, v in row.items()} for row in reader]
+
+
+def _number(text):
+    if text in ("True", "False"):
+        return float(text == "True")
+    return float(text)
+
+
+def run(indices, targets, out, workers, max_iterations):
+    """Evaluates the targets not yet in OUT/targets.csv; returns (all rows by index, wall clock s)."""
+    from tqdm import tqdm
+
+    from jumpjax.baselines import fddp
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "targets.csv"
+    done = {int(row["index"]): row for row in read_rows(path)}
+    wanted = dict(zip(indices.tolist(), targets))
+    for index, row in done.items():
+        if index not in wanted or not np.allclose([row["x"], row["y"], row["z"]], wanted[index], atol=1e-9):
+            raise ValueError(f"{path} holds target #{index} that is not in this target set; use another --out")
+    jobs = [(i, wanted[i], max_iterations) for i in indices.tolist() if i not in done]
+    start = time.perf_counter()
+    new_file = not path.is_file()
+    with path.open("a", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=fddp.RESULT_FIELDS)
+        if new_file:
+            writer.writeheader()
+        bar = tqdm(total=len(indices), initial=len(done), desc="FDDP", unit="target", dynamic_ncols=True)
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(workers, initializer=_init_worker) as pool:
+            for row in pool.imap_unordered(_evaluate, jobs):
+                writer.writerow({k: f"{v:.7g}" if isinstance(v, float) else v for k, v in row.items()})
+                file.flush()
+                done[int(row["index"])] = {k: float(v) for k, v in row.items()}
+                bar.set_postfix(solve=f"{row['elapsed']:.1f}s", it=row["iterations"], rpe=f"{100 * row['rpe_foot']:.0f}%")
+                bar.update()
+        bar.close()
+    return [done[i] for i in indices.tolist()], time.perf_counter() - start
+
+
+def log_session(out, wall_clock, args):
+    """Appends this invocation to OUT/sessions.jsonl; returns the wall clock summed over all of them."""
+    path = out / "sessions.jsonl"
+    entry = {"end": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_clock_s": wall_clock, "workers": args.workers,
+             "load_average": list(os.getloadavg())}
+    with path.open("a") as file:
+        file.write(json.dumps(entry) + "\n")
+    return sum(json.loads(line)["wall_clock_s"] for line in path.read_text().splitlines() if line.strip())
+
+
+def summarize(rows, targets, indices, spec, wall_clock, workers, max_iterations):
+    """Our summary beside the authors' (recomputed on the same grid targets when available)."""
+    from jumpjax import metrics
+    from jumpjax.paper_results import load_fddp, paper_results_dir
+    from jumpjax.targets import back_mask, front_mask
+
+    column = lambda name: np.array([row[name] for row in rows])
+    front, back = front_mask(targets), back_mask(targets)
+
+    def ours(rpe_name):
+        s = metrics.summarize(column(rpe_name), targets)
+        return {k: s[k] for k in ("front_mean_rpe", "back_mean_rpe", "mean_rpe", "median_rpe", "n_feasible",
+                                  "n_nonfinite")}
+
+    elapsed, iterations = column("elapsed"), column("iterations")
+    summary = {
+        "targets": spec, "n_targets": len(rows), "n_front": int(front.sum()), "n_back": int(back.sum()),
+        "ours": {
+            "rpe_foot": ours("rpe_foot"),  # the reference's FDDP metric (the paper's numbers)
+            "rpe_com": ours("rpe_com"),  # the project's metric (GRL)
+            "front_mean_solve_time": float(elapsed[front].mean()) if front.any() else math.nan,
+            "back_mean_solve_time": float(elapsed[back].mean()) if back.any() else math.nan,
+            "mean_solve_time": float(elapsed.mean()),
+            "median_solve_time": float(np.median(elapsed)),
+            "mean_iterations": float(iterations.mean()),
+            "n_converged": int(column("converged").sum()),
+            "n_hit_cap": int(column("hit_cap").sum()),
+            "n_touchdown": int(column("touchdown").sum()),
+            "median_touchdown_gap": float(np.nanmedian(column("touchdown_gap"))),
+            "n_touchdown_gap_over_5cm": int(np.sum(column("touchdown_gap") > 0.05)),
+        },
+        "max_iterations": max_iterations,
+        "wall_clock_s": wall_clock,
+        "workers": workers,
+        "hardware": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+                     "load_average": list(os.getloadavg()), "python": sys.version.split()[0]},
+        "paper_quoted": PAPER_QUOTED,
+    }
+    try:
+        paper = load_fddp(paper_results_dir() / "fddp_test_optim.csv")
+    except (FileNotFoundError, ValueError) as error:
+        summary["paper_same_targets"] = f"unavailable: {error}"
+        return summary
+    if spec == "grid" and len(paper["target"]) == 726:
+        matched = np.allclose(paper["target"][indices], targets, atol=1e-5)
+        if matched:
+            s = metrics.summarize(paper["rpe"][indices], targets)
+            t = paper["solve_time"][indices]
+            summary["paper_same_targets"] = {
+                "front_mean_rpe": s["front_mean_rpe"], "back_mean_rpe": s["back_mean_rpe"],
+                "n_feasible": s["n_feasible"], "mean_iterations": float(paper["n_iter"][indices].mean()),
+                "n_hit_cap": int(np.sum(paper["n_iter"][indices] >= 250)),
+                "front_mean_solve_time": float(t[front].mean()) if front.any() else math.nan,
+                "back_mean_solve_time": float(t[back].mean()) if back.any() else math.nan,
+            }
+    return summary
+
+
+def report(summary):
+    """report.md: our FDDP beside the authors' FDDP."""
+    o, p = summary["ours"], summary.get("paper_same_targets")
+    p = p if isinstance(p, dict) else None
+    q = summary["paper_quoted"]
+    f = lambda v, spec=".1f": "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+    lines = [
+        "# FDDP baseline: ours (Crocoddyl on monopod.xml, replayed in MuJoCo C) vs the authors'",
+        "",
+        f"Targets: `{summary['targets']}`, {summary['n_targets']} evaluated ({summary['n_front']} front, "
+        f"{summary['n_back']} back under the paper's masks). Max iterations {summary['max_iterations']}.",
+        "",
+        "RPE in %, solve time in s per target (problem construction + FDDP solve).",
+        "",
+        "| | front RPE | back RPE | feasible (RPE ≤ 10 %) | front solve time | back solve time |",
+        "|---|---|---|---|---|---|",
+        f"| ours, foot metric (the paper's FDDP metric) | {f(o['rpe_foot']['front_mean_rpe'])} | "
+        f"{f(o['rpe_foot']['back_mean_rpe'])} | {o['rpe_foot']['n_feasible']} | "
+        f"{f(o['front_mean_solve_time'], '.2f')} | {f(o['back_mean_solve_time'], '.2f')} |",
+        f"| ours, CoM metric (the project's GRL metric) | {f(o['rpe_com']['front_mean_rpe'])} | "
+        f"{f(o['rpe_com']['back_mean_rpe'])} | {o['rpe_com']['n_feasible']} | | |",
+    ]
+    if p:
+        lines.append(f"| authors, same targets (foot metric) | {f(p['front_mean_rpe'])} | {f(p['back_mean_rpe'])} | "
+                     f"{p['n_feasible']} | {f(p['front_mean_solve_time'], '.2f')} | "
+                     f"{f(p['back_mean_solve_time'], '.2f')} |")
+    lines += [
+        f"| authors, full grid as published | {q['front_mean_rpe']} | {q['back_mean_rpe']} | {q['n_feasible']} | "
+        f"{q['front_mean_solve_time']} | {q['back_mean_solve_time']} |",
+        "",
+        f"Solver: mean {f(o['mean_iterations'])} iterations, {o['n_converged']} converged, {o['n_hit_cap']} stopped "
+        f"at the cap" + (f" (authors on the same targets: mean {f(p['mean_iterations'])}, {p['n_hit_cap']} at the cap)"
+                         if p else "") + ".",
+        f"Replay: {o['n_touchdown']} touchdowns; median distance between the replayed and the optimiser's touchdown "
+        f"foot {f(100 * o['median_touchdown_gap'])} cm, {o['n_touchdown_gap_over_5cm']} above 5 cm.",
+        "",
+        f"Wall clock of the whole run (all resumed sessions): {f(summary['wall_clock_s'] / 60)} min with {summary['workers']} worker(s) on "
+        f"{summary['hardware']['cores']} cores ({summary['hardware']['cpu']}), load average at the end "
+        f"{', '.join(f'{x:.2f}' for x in summary['hardware']['load_average'])}.",
+        "",
+        "The foot metric is ||p_foot,TD - (c_tg - (0, 0, 0.25))|| / ||c_tg - (0, 0, 0.25)|| (reference §6): the in-place "
+        "target is infinite and left out of the means. The CoM metric is `jumpjax.metrics.rpe` of the CoM at "
+        "touchdown, as for GRL.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--targets", default="grid", help="grid, random:N:SEED or a file of x, y, z rows")
+    parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    parser.add_argument("--out", default=DEFAULT_OUT, help="output directory (targets.csv, summary.json, report.md)")
+    parser.add_argument("--every", type=int, default=1, help="evaluate every k-th target only (stratified subset)")
+    parser.add_argument("--max-iterations", type=int, default=None, help="FDDP iteration cap (default 250)")
+    args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        from jumpjax.baselines import fddp
+    except ImportError as error:
+        sys.exit(f"bench/fddp.py needs the fddp extra (pip install -e '.[fddp]'): {error}")
+    max_iterations = args.max_iterations or fddp.MAX_ITERATIONS
+    try:
+        indices, targets = select_targets(args.targets, args.every)
+    except (ValueError, FileNotFoundError) as error:
+        sys.exit(f"error: {error}")
+    out = Path(args.out)
+    rows, wall_clock = run(indices, targets, out, args.workers, max_iterations)
+    wall_clock = log_session(out, wall_clock, args)
+    summary = summarize(rows, targets, indices, args.targets, wall_clock, args.workers, max_iterations)
+    summary["every"] = args.every
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "report.md").write_text(report(summary))
+    print(report(summary))
+
+
+if __name__ == "__main__":
+    main()
