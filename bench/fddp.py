@@ -32,7 +32,7 @@ PAPER_QUOTED = {"front_mean_rpe": 16.0, "back_mean_rpe": 51.7, "n_feasible": 165
 _ROBOT = None  # one PinocchioMonopod per worker process
 
 
-def select_targets(spec, every=1):
+def select_targets(spec, every=1, cfg=None):
     """(indices into the spec's target list, targets), every ``every``-th one; ValueError if malformed."""
     from jumpjax.baselines import fddp
     from jumpjax.targets import load_targets
@@ -43,11 +43,14 @@ def select_targets(spec, every=1):
     if targets.ndim != 2 or targets.shape[1] != 3:
         raise ValueError(f"targets {spec!r}: expected (N, 3) x, y, z rows, got shape {targets.shape}")
     indices = np.arange(0, len(targets), every)
+    from jumpjax.config import SimConfig
+
+    cfg = cfg or SimConfig()
     robot = fddp.PinocchioMonopod()
-    x0 = fddp.start_state(robot)
+    x0 = fddp.start_state(robot, cfg)
     for i in indices:
         try:
-            fddp.plan_jump(robot, x0, targets[i])
+            fddp.plan_jump(robot, x0, targets[i], cfg)
         except ValueError as error:
             raise ValueError(f"target #{i} of {spec!r}: {error}") from None
     return indices, targets[indices]
@@ -63,8 +66,8 @@ def _init_worker():
 def _evaluate(job):
     from jumpjax.baselines import fddp
 
-    index, target, max_iterations = job
-    return fddp.evaluate(index, target, _ROBOT, max_iterations=max_iterations)
+    index, target, options = job
+    return fddp.evaluate(index, target, _ROBOT, **options)
 
 
 def read_rows(path):
@@ -82,20 +85,34 @@ def _number(text):
     return float(text)
 
 
-def run(indices, targets, out, workers, max_iterations):
-    """Evaluates the targets not yet in OUT/targets.csv; returns (all rows by index, wall clock s)."""
+def evaluation_order(n, stride=11):
+    """0, k, 2k, ..., then 1, 1 + k, ...: every prefix is spread over the whole (sorted) target list,
+    so the ETA is representative and a run stopped early leaves a stratified subset."""
+    return sorted(range(n), key=lambda i: (i % stride, i))
+
+
+def run(indices, targets, out, workers, job_options, max_minutes=None):
+    """Evaluates the targets not yet in OUT/targets.csv, in ``evaluation_order``.
+
+    Stops launching targets after ``max_minutes``. Returns (rows of the evaluated targets, in
+    ``indices`` order, with their positions in ``indices``; this session's wall clock [s]).
+    """
     from tqdm import tqdm
 
     from jumpjax.baselines import fddp
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "targets.csv"
-    done = {int(row["index"]): row for row in read_rows(path)}
     wanted = dict(zip(indices.tolist(), targets))
-    for index, row in done.items():
-        if index not in wanted or not np.allclose([row["x"], row["y"], row["z"]], wanted[index], atol=1e-9):
-            raise ValueError(f"{path} holds target #{index} that is not in this target set; use another --out")
-    jobs = [(i, wanted[i], max_iterations) for i in indices.tolist() if i not in done]
+    done = {}
+    for row in read_rows(path):
+        index = int(row["index"])
+        if index in wanted:
+            if not np.allclose([row["x"], row["y"], row["z"]], wanted[index], atol=1e-6):
+                raise ValueError(f"{path}: target #{index} differs from this target set's; use another --out")
+            done[index] = row
+    order = [indices[k] for k in evaluation_order(len(indices))]
+    jobs = [(int(i), wanted[int(i)], job_options) for i in order if int(i) not in done]
     start = time.perf_counter()
     new_file = not path.is_file()
     with path.open("a", newline="") as file:
@@ -103,16 +120,59 @@ def run(indices, targets, out, workers, max_iterations):
         if new_file:
             writer.writeheader()
         bar = tqdm(total=len(indices), initial=len(done), desc="FDDP", unit="target", dynamic_ncols=True)
-        context = multiprocessing.get_context("spawn")
-        with context.Pool(workers, initializer=_init_worker) as pool:
+        pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker)
+        try:
             for row in pool.imap_unordered(_evaluate, jobs):
                 writer.writerow({k: f"{v:.7g}" if isinstance(v, float) else v for k, v in row.items()})
                 file.flush()
                 done[int(row["index"])] = {k: float(v) for k, v in row.items()}
-                bar.set_postfix(solve=f"{row['elapsed']:.1f}s", it=row["iterations"], rpe=f"{100 * row['rpe_foot']:.0f}%")
+                bar.set_postfix(solve=f"{row['elapsed']:.1f}s", it=row["iterations"],
+                                rpe=f"{100 * row['rpe_foot']:.0f}%")
                 bar.update()
-        bar.close()
-    return [done[i] for i in indices.tolist()], time.perf_counter() - start
+                if max_minutes is not None and time.perf_counter() - start > 60 * max_minutes:
+                    bar.write(f"--max-minutes {max_minutes} reached: stopping with {len(done)} targets done")
+                    break
+        finally:
+            pool.terminate()
+            pool.join()
+            bar.close()
+    positions = [k for k, i in enumerate(indices.tolist()) if i in done]
+    return [done[int(indices[k])] for k in positions], np.array(positions, dtype=int), time.perf_counter() - start
+
+
+def check_run_settings(out, settings):
+    """OUT/run.json records the settings of the first session; a resumed run must use the same."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "run.json"
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        if previous != settings:
+            raise ValueError(f"{out} was started with {previous}, not {settings}; resume with those or use another --out")
+    else:
+        path.write_text(json.dumps(settings, indent=2) + "\n")
+
+
+def provenance(cfg):
+    """Code version, the replay physics and its release state (the physics may change between commits)."""
+    import subprocess
+
+    import mujoco
+
+    from jumpjax.model import load
+
+    root = Path(__file__).resolve().parents[1]
+
+    def git(*command):
+        try:
+            return subprocess.run(["git", *command], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return "unknown"
+
+    data = load(cfg).new_data()
+    return {"git_head": git("rev-parse", "HEAD"),
+            "uncommitted_jumpjax_files": git("status", "--porcelain", "--", "jumpjax").splitlines(),
+            "sim_config": repr(cfg), "mujoco": mujoco.__version__,
+            "release_qpos": data.qpos.round(6).tolist(), "release_qvel": data.qvel.round(6).tolist()}
 
 
 def log_session(out, wall_clock, args):
@@ -145,6 +205,8 @@ def summarize(rows, targets, indices, spec, wall_clock, workers, max_iterations)
         "ours": {
             "rpe_foot": ours("rpe_foot"),  # the reference's FDDP metric (the paper's numbers)
             "rpe_com": ours("rpe_com"),  # the project's metric (GRL)
+            "plan_start_rpe_foot": ours("plan_start_rpe_foot"),
+            "plan_start_rpe_com": ours("plan_start_rpe_com"),
             "front_mean_solve_time": float(elapsed[front].mean()) if front.any() else math.nan,
             "back_mean_solve_time": float(elapsed[back].mean()) if back.any() else math.nan,
             "mean_solve_time": float(elapsed.mean()),
@@ -155,6 +217,8 @@ def summarize(rows, targets, indices, spec, wall_clock, workers, max_iterations)
             "n_touchdown": int(column("touchdown").sum()),
             "median_touchdown_gap": float(np.nanmedian(column("touchdown_gap"))),
             "n_touchdown_gap_over_5cm": int(np.sum(column("touchdown_gap") > 0.05)),
+            "plan_start_median_touchdown_gap": float(np.nanmedian(column("plan_start_touchdown_gap"))),
+            "plan_start_n_touchdown_gap_over_5cm": int(np.sum(column("plan_start_touchdown_gap") > 0.05)),
         },
         "max_iterations": max_iterations,
         "wall_clock_s": wall_clock,
@@ -192,9 +256,12 @@ def report(summary):
     lines = [
         "# FDDP baseline: ours (Crocoddyl on monopod.xml, replayed in MuJoCo C) vs the authors'",
         "",
-        f"Targets: `{summary['targets']}`, {summary['n_targets']} evaluated ({summary['n_front']} front, "
+        f"Targets: `{summary['targets']}`, {summary['n_targets']} of {summary['n_requested']} evaluated ({summary['n_front']} front, "
         f"{summary['n_back']} back under the paper's masks). Max iterations {summary['max_iterations']}.",
         "",
+        "Replay in MuJoCo C from the simulator's release state (as GRL), and, in the last rows, from the "
+        "optimiser's own x0" + (f"; SimConfig overrides {summary['sim_overrides']}" if summary["sim_overrides"]
+                                else "; default SimConfig") + ".",
         "RPE in %, solve time in s per target (problem construction + FDDP solve).",
         "",
         "| | front RPE | back RPE | feasible (RPE ≤ 10 %) | front solve time | back solve time |",
@@ -210,6 +277,10 @@ def report(summary):
                      f"{p['n_feasible']} | {f(p['front_mean_solve_time'], '.2f')} | "
                      f"{f(p['back_mean_solve_time'], '.2f')} |")
     lines += [
+        f"| ours, foot metric, replay from the optimiser's x0 | {f(o['plan_start_rpe_foot']['front_mean_rpe'])} | "
+        f"{f(o['plan_start_rpe_foot']['back_mean_rpe'])} | {o['plan_start_rpe_foot']['n_feasible']} | | |",
+        f"| ours, CoM metric, replay from the optimiser's x0 | {f(o['plan_start_rpe_com']['front_mean_rpe'])} | "
+        f"{f(o['plan_start_rpe_com']['back_mean_rpe'])} | {o['plan_start_rpe_com']['n_feasible']} | | |",
         f"| authors, full grid as published | {q['front_mean_rpe']} | {q['back_mean_rpe']} | {q['n_feasible']} | "
         f"{q['front_mean_solve_time']} | {q['back_mean_solve_time']} |",
         "",
@@ -217,7 +288,8 @@ def report(summary):
         f"at the cap" + (f" (authors on the same targets: mean {f(p['mean_iterations'])}, {p['n_hit_cap']} at the cap)"
                          if p else "") + ".",
         f"Replay: {o['n_touchdown']} touchdowns; median distance between the replayed and the optimiser's touchdown "
-        f"foot {f(100 * o['median_touchdown_gap'])} cm, {o['n_touchdown_gap_over_5cm']} above 5 cm.",
+        f"foot {f(100 * o['median_touchdown_gap'])} cm, {o['n_touchdown_gap_over_5cm']} above 5 cm (from the optimiser's x0: "
+        f"{f(100 * o['plan_start_median_touchdown_gap'])} cm, {o['plan_start_n_touchdown_gap_over_5cm']} above 5 cm).",
         "",
         f"Wall clock of the whole run (all resumed sessions): {f(summary['wall_clock_s'] / 60)} min with {summary['workers']} worker(s) on "
         f"{summary['hardware']['cores']} cores ({summary['hardware']['cpu']}), load average at the end "
@@ -230,6 +302,26 @@ def report(summary):
     return "\n".join(lines) + "\n"
 
 
+def sim_config(assignments):
+    """SimConfig with ``KEY=VALUE`` overrides (VALUE a Python literal, else a string)."""
+    import ast
+    import dataclasses
+
+    from jumpjax.config import SimConfig
+
+    fields = {f.name for f in dataclasses.fields(SimConfig)}
+    changes = {}
+    for assignment in assignments:
+        key, sep, text = assignment.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--sim {assignment!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
+        try:
+            changes[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            changes[key] = text
+    return SimConfig(**changes)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--targets", default="grid", help="grid, random:N:SEED or a file of x, y, z rows")
@@ -237,6 +329,10 @@ def main(argv=None):
     parser.add_argument("--out", default=DEFAULT_OUT, help="output directory (targets.csv, summary.json, report.md)")
     parser.add_argument("--every", type=int, default=1, help="evaluate every k-th target only (stratified subset)")
     parser.add_argument("--max-iterations", type=int, default=None, help="FDDP iteration cap (default 250)")
+    parser.add_argument("--max-minutes", type=float, default=None,
+                        help="stop after this long; the targets done so far are a stratified subset")
+    parser.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
+                        help="SimConfig override for the replay physics (repeatable)")
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers must be at least 1, got {args.workers}")
@@ -245,16 +341,25 @@ def main(argv=None):
         from jumpjax.baselines import fddp
     except ImportError as error:
         sys.exit(f"bench/fddp.py needs the fddp extra (pip install -e '.[fddp]'): {error}")
-    max_iterations = args.max_iterations or fddp.MAX_ITERATIONS
     try:
-        indices, targets = select_targets(args.targets, args.every)
-    except (ValueError, FileNotFoundError) as error:
+        cfg = sim_config(args.sim)
+        indices, targets = select_targets(args.targets, args.every, cfg)
+    except (ValueError, TypeError, FileNotFoundError) as error:
         sys.exit(f"error: {error}")
+    options = {"cfg": cfg, "max_iterations": args.max_iterations or fddp.MAX_ITERATIONS}
     out = Path(args.out)
-    rows, wall_clock = run(indices, targets, out, args.workers, max_iterations)
+    try:
+        check_run_settings(out, {"targets": args.targets, "every": args.every, "sim": args.sim,
+                                 "max_iterations": options["max_iterations"]})
+    except ValueError as error:
+        sys.exit(f"error: {error}")
+    rows, positions, wall_clock = run(indices, targets, out, args.workers, options, args.max_minutes)
+    if not rows:
+        sys.exit("no target evaluated")
     wall_clock = log_session(out, wall_clock, args)
-    summary = summarize(rows, targets, indices, args.targets, wall_clock, args.workers, max_iterations)
-    summary["every"] = args.every
+    summary = summarize(rows, targets[positions], indices[positions], args.targets, wall_clock, args.workers,
+                        options["max_iterations"])
+    summary.update(n_requested=len(indices), every=args.every, sim_overrides=args.sim, provenance=provenance(cfg))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "report.md").write_text(report(summary))
     print(report(summary))

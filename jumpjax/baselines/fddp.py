@@ -464,8 +464,16 @@ class Replay(NamedTuple):
     foot: np.ndarray  # foot frame (sphere centre) at the same instant
 
 
-def replay_mujoco(solution: Solution, cfg: SimConfig = SimConfig(), params: SimParams = SimParams()) -> Replay:
+REPLAY_STARTS = ("simulator", "plan")
+
+
+def replay_mujoco(solution: Solution, cfg: SimConfig = SimConfig(), params: SimParams = SimParams(),
+                  start: str = "simulator") -> Replay:
     """Replays the optimised torques and states through the 1 kHz PD in MuJoCo C.
+
+    ``start="simulator"`` starts from the simulator's release state (``Monopod.new_data()``, as
+    every GRL episode does); ``"plan"`` from the optimiser's own x0, which isolates how well the
+    plan survives the simulator's contact and the PD from how the start state differs.
 
     τ = τ_opt + Kp (q_ref - q) + Kd (qd_ref - qd) on the leg, clipped to ±τ_max and to Gazebo's
     soft-limit envelope (``controller.pd_torque``), as the authors replayed in Gazebo. After the
@@ -474,8 +482,13 @@ def replay_mujoco(solution: Solution, cfg: SimConfig = SimConfig(), params: SimP
     target; the first contact-force norm (``qfrc_constraint[:3]``) above ``touchdown_force`` after
     the apex ends the jump, otherwise the episode times out ``cfg.timeout`` after release.
     """
+    if start not in REPLAY_STARTS:
+        raise ValueError(f"start must be one of {REPLAY_STARTS}, got {start!r}")
     monopod = load(cfg)
     model, data = monopod.model, monopod.new_data()
+    if start == "plan":
+        data.qpos[:], data.qvel[:] = solution.xs[0, :6], solution.xs[0, 6:]
+        mujoco.mj_forward(model, data)
     params = SimParams(**{k: np.asarray(v, dtype=np.float64) for k, v in vars(params).items()})
     q_refs, v_refs, taus = solution.references()
     target = solution.plan.target
@@ -527,17 +540,19 @@ RESULT_FIELDS = (
     "index", "x", "y", "z", "iterations", "converged", "hit_cap", "build_time", "solve_time", "elapsed",
     "cost", "planned_foot_x", "planned_foot_y", "planned_foot_z", "apex", "touchdown", "touchdown_time",
     "com_x", "com_y", "com_z", "foot_x", "foot_y", "foot_z", "touchdown_gap", "rpe_com", "rpe_foot",
+    "plan_start_touchdown", "plan_start_touchdown_gap", "plan_start_rpe_com", "plan_start_rpe_foot",
 )
 
 
 def evaluate(index: int, target, robot: PinocchioMonopod | None = None, x0=None,
              cfg: SimConfig = SimConfig(), max_iterations: int = MAX_ITERATIONS) -> dict:
-    """Solves and replays one target; returns one results row (keys ``RESULT_FIELDS``).
+    """Solves one target and replays it from both starts; returns one results row (``RESULT_FIELDS``).
 
-    ``touchdown_gap`` is the distance between the replay's foot at touchdown and the optimiser's
-    own touchdown foot; ``rpe_com`` is ``jumpjax.metrics.rpe`` of the CoM at touchdown,
-    ``rpe_foot`` the reference's ``foot_rpe``. A solution with non-finite values is not replayed
-    and gets infinite errors (never feasible).
+    The main columns are the replay from the simulator's release state; ``plan_start_*`` those of
+    the replay from the optimiser's x0. ``touchdown_gap`` is the distance between the replay's
+    foot at touchdown and the optimiser's own touchdown foot; ``rpe_com`` is
+    ``jumpjax.metrics.rpe`` of the CoM at touchdown, ``rpe_foot`` the reference's ``foot_rpe``.
+    A solution with non-finite values is not replayed and gets infinite errors (never feasible).
     """
     target = check_target(target)
     robot = robot or PinocchioMonopod()
@@ -546,21 +561,26 @@ def evaluate(index: int, target, robot: PinocchioMonopod | None = None, x0=None,
            "iterations": solution.iterations, "converged": solution.converged, "hit_cap": solution.hit_cap,
            "build_time": solution.build_time, "solve_time": solution.solve_time,
            "elapsed": solution.elapsed, "cost": solution.cost}
-    if not solution.finite:
-        nan3 = [math.nan] * 3
-        replay = Replay(False, False, math.nan, np.array(nan3), np.array(nan3))
-        planned, gap, rpe_c, rpe_f = nan3, math.nan, math.inf, math.inf
-    else:
-        planned, _ = solution.planned_touchdown(robot)
-        replay = replay_mujoco(solution, cfg)
-        gap = float(np.linalg.norm(replay.foot - planned))
-        rpe_c = float(com_rpe(replay.com, target, np.asarray(cfg.c0)))
-        rpe_f = float(foot_rpe(replay.foot, target))
+    nan3 = np.full(3, math.nan)
+    planned = solution.planned_touchdown(robot)[0] if solution.finite else nan3
+    outcomes = {}
+    for start in REPLAY_STARTS:
+        if solution.finite:
+            replay = replay_mujoco(solution, cfg, start=start)
+            gap = float(np.linalg.norm(replay.foot - planned))
+            rpe_c = float(com_rpe(replay.com, target, np.asarray(cfg.c0)))
+            outcomes[start] = replay, gap, rpe_c, float(foot_rpe(replay.foot, target))
+        else:
+            outcomes[start] = Replay(False, False, math.nan, nan3, nan3), math.nan, math.inf, math.inf
+    replay, gap, rpe_c, rpe_f = outcomes["simulator"]
+    plan_replay, plan_gap, plan_rpe_c, plan_rpe_f = outcomes["plan"]
     row.update({
         "planned_foot_x": planned[0], "planned_foot_y": planned[1], "planned_foot_z": planned[2],
         "apex": replay.apex, "touchdown": replay.touchdown, "touchdown_time": replay.time,
         "com_x": replay.com[0], "com_y": replay.com[1], "com_z": replay.com[2],
         "foot_x": replay.foot[0], "foot_y": replay.foot[1], "foot_z": replay.foot[2],
         "touchdown_gap": gap, "rpe_com": rpe_c, "rpe_foot": rpe_f,
+        "plan_start_touchdown": plan_replay.touchdown, "plan_start_touchdown_gap": plan_gap,
+        "plan_start_rpe_com": plan_rpe_c, "plan_start_rpe_foot": plan_rpe_f,
     })
     return row
