@@ -29,7 +29,6 @@ import numpy as np
 DEFAULT_OUT = "results/fddp_grid"
 PAPER_QUOTED = {"front_mean_rpe": 16.0, "back_mean_rpe": 51.7, "n_feasible": 165,
                 "front_mean_solve_time": 7.6, "back_mean_solve_time": 17.0}
-_ROBOT = None  # one PinocchioMonopod per worker process
 
 
 def select_targets(spec, every=1, cfg=None):
@@ -54,20 +53,6 @@ def select_targets(spec, every=1, cfg=None):
         except ValueError as error:
             raise ValueError(f"target #{i} of {spec!r}: {error}") from None
     return indices, targets[indices]
-
-
-def _init_worker():
-    global _ROBOT
-    from jumpjax.baselines import fddp
-
-    _ROBOT = fddp.PinocchioMonopod()
-
-
-def _evaluate(job):
-    from jumpjax.baselines import fddp
-
-    index, target, options = job
-    return fddp.evaluate(index, target, _ROBOT, **options)
 
 
 def read_rows(path):
@@ -120,9 +105,9 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
         if new_file:
             writer.writeheader()
         bar = tqdm(total=len(indices), initial=len(done), desc="FDDP", unit="target", dynamic_ncols=True)
-        pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker)
+        pool = multiprocessing.get_context("spawn").Pool(workers, initializer=fddp.init_worker)
         try:
-            for row in pool.imap_unordered(_evaluate, jobs):
+            for row in pool.imap_unordered(fddp.evaluate_job, jobs):
                 writer.writerow({k: f"{v:.7g}" if isinstance(v, float) else v for k, v in row.items()})
                 file.flush()
                 done[int(row["index"])] = {k: float(v) for k, v in row.items()}

@@ -584,3 +584,18 @@ def evaluate(index: int, target, robot: PinocchioMonopod | None = None, x0=None,
         "plan_start_rpe_com": plan_rpe_c, "plan_start_rpe_foot": plan_rpe_f,
     })
     return row
+
+
+_WORKER_ROBOT = None  # one PinocchioMonopod per worker process
+
+
+def init_worker():
+    """Pool initializer for parallel evaluation: builds this process's Pinocchio model once."""
+    global _WORKER_ROBOT
+    _WORKER_ROBOT = PinocchioMonopod()
+
+
+def evaluate_job(job):
+    """``evaluate(index, target, **options)`` for a ``(index, target, options)`` job, in a worker."""
+    index, target, options = job
+    return evaluate(index, target, _WORKER_ROBOT, **options)
