@@ -20,6 +20,11 @@ C0_REFERENCE = (-0.01303, 0.00229, 0.25252)  # the reference's hard-coded initia
 PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 10 cm)
 
 
+CHOICES = dict(ik=("numeric", "closed_form"), friction_cone=("elliptic", "pyramidal"),
+               platform_anchor=("centre", "top"), start=("reference", "touching"),
+               liftoff_velocity=("base", "com"))
+
+
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Static simulator settings."""
@@ -35,6 +40,15 @@ class SimConfig:
     timeout: float = 2.0  # episode timeout after release [s]
     action_ranges: tuple = ACTION_RANGES
     c0: tuple[float, float, float] = C0_REFERENCE  # Bezier start and observation
+    # --- fidelity to the reference (bench/replay_reference.py measures each against Gazebo) ---
+    ik: str = "numeric"  # "numeric": the reference's 200-step DLS from q0; "closed_form": knee-backward branch
+    friction_cone: str = "elliptic"  # isotropic Coulomb cone; "pyramidal" is MuJoCo's 4-edge diamond
+    platform_anchor: str = "centre"  # "centre": box centre at z_tg - c0_z (the reference's SDF pose); "top"
+    start: str = "touching"  # "touching": foot one radius up, 0.2 s freeze; "reference": reset to q_0 (foot 16 mm deep)
+    stale_contact_force: bool = True  # the reference keeps the last contact force through airborne ticks
+    foot_friction: float = 1.0  # Coulomb friction of the foot pairs (Gazebo's mu1 = mu2 = 1)
+    contact_solref: tuple[float, float] = (0.003, 1.0)  # MuJoCo (timeconst, dampratio) of the foot pairs
+    liftoff_velocity: str = "base"  # C5 on the base velocity (reference code) or on the CoM velocity ("com")
 
     def __post_init__(self):
         if len(self.platform_size) != 3 or min(self.platform_size) <= 0:
@@ -47,6 +61,9 @@ class SimConfig:
             raise ValueError(f"action_ranges must be 5 (lo, hi) pairs with lo < hi, got {self.action_ranges}")
         if len(self.c0) != 3:
             raise ValueError(f"c0 must have 3 coordinates, got {self.c0}")
+        for name, allowed in CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"sim.{name} must be one of {allowed}, got {getattr(self, name)!r}")
 
     @property
     def max_steps(self) -> int:

@@ -47,6 +47,8 @@ class EpisodeState(NamedTuple):
     cd_lo: object
     c_end: object  # CoM at the end of the episode (latest finite value while running)
     running: object  # (4,) unilateral, friction, joint range, torque costs summed over thrust
+    base_vel_lo: object  # base velocity at lift-off (the reference code's C5 compares it with cd_lo)
+    force: object  # contact force the costs see (with stale_contact_force, the last non-zero one)
 
 
 class JumpRecord(NamedTuple):
@@ -95,9 +97,15 @@ def start(xp, robot: Robot, action, target, qpos, qvel):
         singular=false, touchdown=false, timeout=false, ik_clipped=false, nonfinite=~finite_input,
         late_contact=false,
         c_lo=c_now, cd_lo=cd_now, c_end=c_now,
-        running=xp.zeros(4, dtype=dtype),
+        running=xp.zeros(4, dtype=dtype), base_vel_lo=qvel[:3], force=xp.zeros(3, dtype=dtype),
     )
     return plan, target, ep
+
+
+def _solve_ik(xp, robot: Robot, p):
+    if robot.cfg.ik == "numeric":
+        return kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype))
+    return kinematics.inverse_kinematics(xp, robot.geometry, p)
 
 
 def thrust_reference(xp, robot: Robot, plan, t):
@@ -105,20 +113,27 @@ def thrust_reference(xp, robot: Robot, plan, t):
     geo = robot.geometry
     c_ref, cd_ref = planner.bezier(xp, plan, t)
     # the foot stays at the world origin; the reference treats the CoM as the base origin
-    ik = kinematics.inverse_kinematics(xp, geo, -c_ref)
+    ik = _solve_ik(xp, robot, -c_ref)
     if robot.cfg.ik_com_offset:
         for _ in range(3):  # fixed point: base = c - offset(q)
             offset, _ = kinematics.com_offset_and_jacobian(xp, geo, ik.q)
-            ik = kinematics.inverse_kinematics(xp, geo, -c_ref + offset)
+            ik = _solve_ik(xp, robot, -c_ref + offset)
     jac = kinematics.foot_jacobian(xp, geo, ik.q)
     qd_des = kinematics.damped_pinv_apply(xp, jac, -cd_ref)
     return ik.q, qd_des, ik.clipped
 
 
 def platform_position(xp, robot: Robot, target):
-    """Platform centre that puts its top surface at z_tg - c0_z, under the target."""
-    z_top = target[2] - robot.cfg.c0[2]
-    return xp.stack([target[0], target[1], z_top - robot.platform_half_height])
+    """Platform centre under the target at apex.
+
+    ``platform_anchor="centre"``: the reference moves the platform model to z_tg - c0_z, and its
+    SDF box is centred on the model pose, so the top lies half a thickness higher.
+    ``"top"``: the top surface at z_tg - c0_z.
+    """
+    z = target[2] - robot.cfg.c0[2]
+    if robot.cfg.platform_anchor == "top":
+        z = z - robot.platform_half_height
+    return xp.stack([target[0], target[1], z])
 
 
 def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState, qpos, qvel, force):
@@ -146,6 +161,11 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     tau_ff = xp.where(thrust, tau_ff_thrust, 0.0)
     tau, tau_cmd = controller.pd_torque(xp, params, q, qd, q_des, qd_des, tau_ff, cfg.soft_limits)
 
+    # the reference's bumper callback updates the force only when a contact message arrives, so
+    # an airborne thrust tick keeps the last value (the apex clears it)
+    measured = force
+    if cfg.stale_contact_force:
+        force = xp.where(xp.sum(force**2) > 0.0, force, ep.force)
     # running costs of the thrust (reference §4, terms 0, 1, 3, 4)
     lo, hi = robot.joint_range[:, 0], robot.joint_range[:, 1]
     range_arg = q if cfg.costs_on_measured else q_des
@@ -161,7 +181,7 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     foot = qpos[:3] + kinematics.foot_position(xp, geo, q)
     singular_now = thrust & (xp.sqrt(xp.sum((foot - qpos[:3]) ** 2)) > params.singular_distance)
     apex_now = active & lifted & ~ep.apex & (foot[2] > params.apex_foot_z) & (qvel[2] < 0.0)
-    in_contact = xp.sqrt(xp.sum(force**2)) > params.touchdown_force
+    in_contact = xp.sqrt(xp.sum(measured**2)) > params.touchdown_force
     touchdown_now = active & ep.apex & in_contact
     # the force is that of the last physics step, so the lift-off step itself is excluded
     late_contact_now = active & ep.lifted & ~ep.apex & in_contact
@@ -186,6 +206,8 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
         cd_lo=xp.where((liftoff_now | thrust) & finite_state, com_v, ep.cd_lo),
         c_end=xp.where(keep, com_p, ep.c_end),
         running=running,
+        base_vel_lo=xp.where((liftoff_now | thrust) & finite_state, qvel[:3], ep.base_vel_lo),
+        force=xp.where(apex_now, 0.0, force),
     )
     tau = xp.where(active & ~done_now & finite_state, tau, 0.0)
     return new, tau, apex_now & ~done_now
@@ -198,7 +220,7 @@ def finish(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState) 
     no_touchdown = xp.where(ep.touchdown, 0.0, 100.0)
     costs = xp.stack([
         ep.running[0], ep.running[1], singular_cost, ep.running[2], ep.running[3],
-        xp.sqrt(xp.sum((ep.cd_lo - plan.cd_lo) ** 2)),
+        xp.sqrt(xp.sum(((ep.base_vel_lo if robot.cfg.liftoff_velocity == "base" else ep.cd_lo) - plan.cd_lo) ** 2)),
         xp.sqrt(xp.sum((ep.c_lo - plan.c_lo) ** 2)),
         ballistic, no_touchdown,
     ])

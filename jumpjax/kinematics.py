@@ -169,6 +169,44 @@ def inverse_kinematics(xp, geo: LegGeometry, p):
     return IKResult(xp.stack([q_haa, q_hfe, q_kfe]), too_close | too_far)
 
 
+def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, damping=1e-7, tolerance=1e-6):
+    """The reference's numeric IK (locosim ``invKinFoot``): damped least squares from ``q_init``.
+
+    Full steps dq = (J^T J + damping I)^-1 J^T e, e = p - foot(q), stopping once ||J^T e|| <
+    ``tolerance`` or after ``iterations`` steps; no line search and no angle wrapping. Where the
+    target lies near the folded knee it overshoots onto far branches, as the reference does.
+    Returns an ``IKResult`` whose ``clipped`` flags a solve that did not converge.
+    """
+
+    def body(_, carry):
+        q, done = carry
+        e = p - foot_position(xp, geo, q)
+        jac = foot_jacobian(xp, geo, q)
+        grad = jac.T @ e
+        done = done | (xp.sqrt(xp.sum(grad**2)) < tolerance)
+        step = xp.linalg.solve(jac.T @ jac + damping * xp.eye(3, dtype=q.dtype), grad)
+        finite = xp.all(xp.isfinite(step))
+        return xp.where(done | ~finite, q, q + step), done | ~finite
+
+    q, done = _fori_loop(xp, iterations, body, (xp.asarray(q_init, dtype=p.dtype), xp.zeros((), dtype=bool)))
+    e = p - foot_position(xp, geo, q)
+    converged = done | (xp.sqrt(xp.sum((foot_jacobian(xp, geo, q).T @ e) ** 2)) < tolerance)
+    return IKResult(q, ~converged)
+
+
+def _fori_loop(xp, n, body, carry):
+    """``lax.fori_loop`` under jax.numpy, a plain loop under numpy (same results)."""
+    if xp is np:
+        for i in range(n):
+            carry = body(i, carry)
+            if bool(carry[1]):
+                break
+        return carry
+    import jax
+
+    return jax.lax.fori_loop(0, n, body, carry)
+
+
 def damped_pinv_apply(xp, jac, v, damping=1e-6):
     """J^T (J J^T + damping I)^-1 v: the pseudo-inverse, finite at the straight-leg singularity."""
     jjt = jac @ jac.T + damping * xp.eye(3, dtype=jac.dtype)

@@ -25,6 +25,7 @@ FREEZE_TIME = 0.2  # reference startTrust [s]
 FREEZE_BASE_KP, FREEZE_BASE_KD = 100.0, 10.0
 FREEZE_LEG_KP, FREEZE_LEG_KD = 10.0, 0.2
 LEG_JOINTS = ("lf_haa_joint", "lf_hfe_joint", "lf_kfe_joint")
+FRICTION_CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
 
 
 class Monopod:
@@ -33,6 +34,9 @@ class Monopod:
     def __init__(self, cfg: SimConfig = SimConfig()):
         self.cfg = cfg
         self.model = mujoco.MjModel.from_xml_path(MJCF_PATH)
+        self.model.opt.cone = FRICTION_CONES[cfg.friction_cone]
+        self.model.pair_friction[:, :2] = cfg.foot_friction
+        self.model.pair_solref[:] = cfg.contact_solref
         platform = self.model.geom("platform").id
         self.model.geom_size[platform] = np.asarray(cfg.platform_size) / 2
         self.geometry = LegGeometry.from_model(self.model)
@@ -53,15 +57,18 @@ class Monopod:
         return _copy_data(self.model, self.initial_data)
 
     def _settle(self) -> mujoco.MjData:
-        """The reference freeze phase, started with the foot just touching the ground.
+        """The reference freeze phase: the base PD pulls towards q_0 with the weight as
+        feed-forward, the leg PD holds q_0, for 0.2 s.
 
-        (The reference resets the base to z = 0.25, which buries the 16 mm foot sphere; starting
-        it one radius higher avoids that artificial impact.) The base PD pulls towards q_0 with
-        the weight as feed-forward; the leg PD holds q_0.
+        ``start="reference"`` resets to q_0 exactly as the reference does (Gazebo
+        ``set_model_configuration``): the foot frame at the ground, so the 16 mm foot sphere starts
+        buried and the contact pops the robot up; at release it is still moving, as in Gazebo.
+        ``start="touching"`` starts the foot one radius higher and releases a nearly static robot.
         """
         m, d = self.model, mujoco.MjData(self.model)
         d.qpos[:] = Q0
-        d.qpos[2] += self.foot_radius
+        if self.cfg.start == "touching":
+            d.qpos[2] += self.foot_radius
         d.mocap_pos[0] = self.hidden_platform
         weight = self.geometry.total_mass * 9.81
         for _ in range(int(round(FREEZE_TIME / m.opt.timestep))):
