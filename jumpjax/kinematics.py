@@ -184,7 +184,7 @@ def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, 
         jac = foot_jacobian(xp, geo, q)
         grad = jac.T @ e
         done = done | (xp.sqrt(xp.sum(grad**2)) < tolerance)
-        step = xp.linalg.solve(jac.T @ jac + damping * xp.eye(3, dtype=q.dtype), grad)
+        step = solve3(xp, jac.T @ jac + damping * xp.eye(3, dtype=q.dtype), grad)
         finite = xp.all(xp.isfinite(step))
         return xp.where(done | ~finite, q, q + step), done | ~finite
 
@@ -204,7 +204,16 @@ def _fori_loop(xp, n, body, carry):
         return carry
     import jax
 
-    return jax.lax.fori_loop(0, n, body, carry)
+    return jax.lax.fori_loop(0, n, body, carry, unroll=10)  # fused bodies: fewer GPU kernel launches
+
+
+def solve3(xp, a, b):
+    """x = a^-1 b for a 3x3 system by Cramer's rule: element-wise, so XLA fuses it (no LU call)."""
+    def det(m0, m1, m2):
+        return xp.sum(m0 * _cross(xp, m1, m2))
+    cols = [a[:, 0], a[:, 1], a[:, 2]]
+    d = det(*cols)
+    return xp.stack([det(b, cols[1], cols[2]), det(cols[0], b, cols[2]), det(cols[0], cols[1], b)]) / d
 
 
 def damped_pinv_apply(xp, jac, v, damping=1e-6):
