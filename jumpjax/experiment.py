@@ -27,9 +27,7 @@ from jumpjax.run_config import RunConfig, apply_overrides, dumps, from_dict
 from jumpjax.simulator import Simulator
 from jumpjax.targets import load_targets
 
-METRIC_FIELDS = ("episodes", "wall_s", "reward", "distance", "rpe", "feasible", "touchdown", "aborted",
-                 "singular", "critic_loss", "actor_loss", "q_mean", "updates", "physics_steps",
-                 "eval_front_rpe", "eval_back_rpe", "eval_n_feasible", "eval_mean_rpe", "eval_median_rpe")
+EVAL_FIELDS = ("eval_front_rpe", "eval_back_rpe", "eval_n_feasible", "eval_mean_rpe", "eval_median_rpe")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,7 +61,8 @@ class Experiment:
         self.sim = Simulator(cfg.sim)
         self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
         self.mesh = self._mesh(len(agents))
-        self._chunk = jax.jit(jax.vmap(lambda s, h: trainer.train_chunk(self.sim, cfg, s, h)), donate_argnums=0)
+        self._chunk = jax.jit(jax.vmap(lambda s, h, end: trainer.train_chunk(self.sim, cfg, s, h, end),
+                                       in_axes=(0, 0, None)), donate_argnums=0)
         eval_targets = load_targets(cfg.train.eval_targets)
         self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.sim, cfg, p, h, eval_targets)["summary"]))
 
@@ -105,7 +104,7 @@ class Experiment:
 
     # ---- state and checkpoints ---------------------------------------------------------
     def initial_state(self):
-        return self._place(_stack([trainer.init_agent(a.seed, self.cfg) for a in self.agents]))
+        return self._place(_stack([trainer.init_agent(self.sim, a.seed, self.cfg) for a in self.agents]))
 
     def checkpoint_steps(self) -> list[int]:
         """Episode counts saved for every agent, ascending."""
@@ -120,7 +119,7 @@ class Experiment:
         return common[-1]
 
     def restore(self, step: int):
-        like = trainer.init_agent(0, self.cfg)
+        like = trainer.init_agent(self.sim, 0, self.cfg)
         states = [checkpoint.restore(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"), step, like)
                   for i in range(len(self.agents))]
         state = _stack(states)
@@ -136,9 +135,9 @@ class Experiment:
             checkpoint.save(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"), episodes, agent_state, keep)
 
     def _milestone_steps(self) -> list[int]:
-        """The chunk boundary at or after each milestone, where that checkpoint is kept."""
-        chunk, total = self.cfg.train.chunk_episodes, self.cfg.train.episodes
-        return sorted({min(-(-m // chunk) * chunk, total) for m in self.cfg.train.checkpoint_episodes} | {total})
+        """The kept checkpoints: exactly the milestones (chunks end there), and the end."""
+        total = self.cfg.train.episodes
+        return sorted({m for m in self.cfg.train.checkpoint_episodes if m <= total} | {total})
 
     # ---- logs ---------------------------------------------------------------------------
     def _open_logs(self, start: int):
@@ -153,34 +152,30 @@ class Experiment:
             if os.path.exists(path):  # keep the rows up to the resumed checkpoint
                 with open(path) as f:
                     rows = [r for r in csv.DictReader(f) if int(r["episodes"]) <= start]
-            f = open(path, "w", newline="")
-            writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
-            writer.writeheader()
-            writer.writerows(rows)
-            self._csv.append((f, writer))
+            self._csv.append((path, rows))
             self._tb.append(SummaryWriter(os.path.join(directory, "tensorboard"), purge_step=start + 1))
 
     def _log(self, episodes: int, wall: float, logs: dict, evals: dict | None):
-        for i, (f, writer) in enumerate(self._csv):
+        """One CSV row and TensorBoard scalars per agent; the columns are the logs' keys."""
+        for i, (path, rows) in enumerate(self._csv):
             row = {"episodes": episodes, "wall_s": round(wall, 3)}
-            for k, v in logs.items():
-                values = np.asarray(v[i], dtype=float)
-                row[k] = float(np.sum(values)) if k in ("updates", "physics_steps") else float(np.nanmean(values)) \
-                    if np.any(np.isfinite(values)) else float("nan")
+            row.update({k: float(np.asarray(v[i])) for k, v in logs.items()})
             if evals is not None:
                 row.update(eval_front_rpe=float(evals["front_mean_rpe"][i]), eval_back_rpe=float(evals["back_mean_rpe"][i]),
                            eval_n_feasible=int(evals["n_feasible"][i]), eval_mean_rpe=float(evals["mean_rpe"][i]),
                            eval_median_rpe=float(evals["median_rpe"][i]))
-            writer.writerow({k: row.get(k, "") for k in METRIC_FIELDS})
-            f.flush()
+            rows.append(row)
+            fields = list(dict.fromkeys(["episodes", "wall_s", *logs, *EVAL_FIELDS, *(k for r in rows for k in r)]))
+            with open(path, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields, restval="")
+                writer.writeheader()
+                writer.writerows(rows)
             for k, v in row.items():
                 if k != "episodes" and isinstance(v, (int, float)) and np.isfinite(v):
                     self._tb[i].add_scalar(k if k.startswith("eval") else f"train/{k}", v, episodes)
             self._tb[i].flush()
 
     def _close_logs(self):
-        for f, _ in self._csv:
-            f.close()
         for tb in self._tb:
             tb.close()
 
@@ -192,7 +187,7 @@ class Experiment:
         state = self.restore(start) if resume else self.initial_state()
         end = tc.episodes if stop_after is None else min(stop_after, tc.episodes)
         t = time.perf_counter()
-        chunk = self._chunk.lower(state, self.hparams).compile()
+        chunk = self._chunk.lower(state, self.hparams, np.int32(0)).compile()
         evaluate = self._eval.lower(state.agent.actor_params, self.hparams).compile()
         compile_s = time.perf_counter() - t
         milestones = set(self._milestone_steps())
@@ -201,28 +196,35 @@ class Experiment:
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
         episodes, train_s, last_eval, evals = start, 0.0, None, None
         try:
-            while episodes < end:
+            for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
-                state, logs = chunk(state, self.hparams)
-                logs = jax.device_get(logs)
-                episodes += tc.chunk_episodes
+                state, sums = chunk(state, self.hparams, np.int32(boundary))
+                logs = trainer.summarize_logs(jax.device_get(sums))
+                done = int(np.asarray(jax.device_get(state.episodes)).min())
+                if done != boundary:
+                    raise RuntimeError(f"chunk ended at {done} episodes instead of {boundary}")
                 if np.any(logs["nonfinite"]):
-                    raise FloatingPointError(f"non-finite actions or states at episode {episodes} "
-                                             f"(agents {np.nonzero(np.any(logs['nonfinite'], axis=1))[0].tolist()})")
-                due_eval = episodes % tc.eval_every < tc.chunk_episodes or episodes in milestones or episodes == end
+                    raise FloatingPointError(f"non-finite actions or states before episode {boundary} "
+                                             f"(agents {np.nonzero(logs['nonfinite'])[0].tolist()})")
+                due_eval = (boundary // tc.eval_every > episodes // tc.eval_every or boundary in milestones
+                            or boundary == end)
+                due_save = (boundary in milestones or boundary // tc.checkpoint_every > episodes // tc.checkpoint_every
+                            or boundary == end)
+                bar.update(boundary - episodes)
+                episodes = boundary
                 evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams)) if due_eval else None
                 train_s += time.perf_counter() - t
                 self._log(episodes, train_s, logs, evals)
-                if episodes in milestones or episodes % tc.checkpoint_every < tc.chunk_episodes or episodes == end:
+                if due_save:
                     self._save(state, episodes)
                 last_eval = evals if evals is not None else last_eval
-                postfix = dict(reward=f"{np.mean(logs['reward']):.0f}", dist=f"{np.mean(logs['distance']):.3f}")
+                postfix = dict(reward=f"{np.mean(logs['reward']):.0f}", dist=f"{np.mean(logs['distance']):.3f}",
+                               useful=f"{np.sum(logs['useful_steps']) / max(np.sum(logs['computed_steps']), 1):.2f}")
                 if last_eval is not None:
                     postfix.update(front=f"{np.mean(last_eval['front_mean_rpe']):.1f}%",
                                    back=f"{np.mean(last_eval['back_mean_rpe']):.1f}%",
                                    feasible=f"{np.mean(last_eval['n_feasible']):.0f}")
                 bar.set_postfix(postfix, refresh=False)
-                bar.update(tc.chunk_episodes)
         finally:
             bar.close()
             self._close_logs()

@@ -72,6 +72,24 @@ def insert(buffer: ReplayBuffer, transitions: Any) -> ReplayBuffer:
     )
 
 
+def insert_masked(buffer: ReplayBuffer, transitions: Any, mask) -> ReplayBuffer:
+    """Writes the transitions where ``mask`` holds, in order, as if inserted one by one; the
+    others are dropped. The shapes are fixed whatever the count, so it jits and vmaps."""
+    capacity = buffer.capacity
+    mask = jnp.asarray(mask, bool)
+    rank = jnp.cumsum(mask, dtype=jnp.int32) - 1
+    count = jnp.sum(mask, dtype=jnp.int32)
+    # of more than `capacity` masked transitions only the last `capacity` survive
+    keep = mask & (rank >= count - capacity)
+    slots = jnp.where(keep, (buffer.insert_pos + rank) % capacity, capacity)  # capacity: out of range
+    data = jax.tree.map(lambda store, x: store.at[slots].set(x, mode="drop"), buffer.data, transitions)
+    return ReplayBuffer(
+        data=data,
+        insert_pos=((buffer.insert_pos + count) % capacity).astype(jnp.int32),
+        size=jnp.minimum(buffer.size + count, capacity).astype(jnp.int32),
+    )
+
+
 def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Any:
     """``batch_size`` transitions drawn uniformly with replacement from the
     filled slots. The buffer must be non-empty (an empty one yields slot 0,

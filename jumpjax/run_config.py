@@ -26,12 +26,13 @@ class TrainConfig:
     """Static settings of the GRL training loop (reference §5 defaults)."""
 
     episodes: int = 100_000
-    batch_jumps: int = 1000  # jumps simulated in parallel per iteration
+    batch_jumps: int = 1000  # B: pool slots, the jumps in flight at once
+    pool_steps: int = 10  # K: physics steps per pool iteration (harvest, refill and updates between)
     updates_per_episode: float = 1.0  # gradient steps per collected episode (reference: 1)
     random_episodes: int = 1280  # uniform random actions first; updates start after them
     target_repeat: int = 6  # consecutive episodes per target (reference tg_rep = 5 -> 6)
     buffer_capacity: int = 1_000_000
-    chunk_episodes: int = 1000  # episodes per compiled chunk: the host sees the state only then
+    chunk_episodes: int = 1000  # episodes per chunk: the host sees the state (logs, eval) only then
     eval_every: int = 5000  # episodes between evaluations on the 726-target grid
     checkpoint_episodes: tuple[int, ...] = MILESTONES  # kept checkpoints (first chunk at or after)
     checkpoint_every: int = 10_000  # also a rolling 'latest' checkpoint for --resume
@@ -40,23 +41,20 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("episodes", "batch_jumps", "random_episodes", "target_repeat", "buffer_capacity",
+        for name in ("episodes", "batch_jumps", "pool_steps", "random_episodes", "target_repeat", "buffer_capacity",
                      "chunk_episodes", "eval_every", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "random_episodes" else 1):
                 raise ValueError(f"train.{name} must be a positive int, got {value!r}")
         if not self.updates_per_episode >= 0:
             raise ValueError(f"train.updates_per_episode must be >= 0, got {self.updates_per_episode}")
-        if self.chunk_episodes % self.batch_jumps:
-            raise ValueError(f"train.chunk_episodes ({self.chunk_episodes}) must be a multiple of "
-                             f"train.batch_jumps ({self.batch_jumps})")
-        if self.episodes % self.chunk_episodes:
-            raise ValueError(f"train.episodes ({self.episodes}) must be a multiple of "
-                             f"train.chunk_episodes ({self.chunk_episodes})")
 
-    @property
-    def iterations_per_chunk(self) -> int:
-        return self.chunk_episodes // self.batch_jumps
+    def boundaries(self, start: int = 0) -> list[int]:
+        """Episode counts after ``start`` where the host logs: every ``chunk_episodes``, every
+        checkpoint milestone exactly, and the end."""
+        marks = set(range(self.chunk_episodes, self.episodes, self.chunk_episodes))
+        marks |= {m for m in self.checkpoint_episodes if m < self.episodes} | {self.episodes}
+        return sorted(m for m in marks if m > start)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,9 +1,9 @@
-"""Batched jumps in MJX: one pure function from (targets, actions) to one record per jump.
+"""Jumps in MJX: a steppable core (reset, step, record) and a fixed batch run to its end.
 
-Every episode of a batch advances inside a single ``lax.while_loop`` that stops as soon as
-all of them have ended; each iteration runs the shared episode logic (``episode.control``)
-vmapped over the batch, then one vmapped ``mjx.step``. Ended episodes keep stepping (SIMD) but
-their records are frozen.
+Each 1 ms step runs the shared episode logic (``episode.control``) and one ``mjx.step``. The
+core is written for one jump and vmapped: ``rollout`` advances a batch inside a single
+``lax.while_loop`` that stops once every jump has ended (ended jumps keep stepping, SIMD, with
+their records frozen); the training pool (``jumpjax.pool``) refills ended slots instead.
 """
 
 from __future__ import annotations
@@ -24,6 +24,35 @@ class Rollout(NamedTuple):
     loop_steps: jax.Array  # iterations of the batch loop (physics steps computed per env)
 
 
+class Physics(NamedTuple):
+    """The part of ``mjx.Data`` that carries over from one 1 ms step to the next.
+
+    Everything else in ``mjx.Data`` is recomputed by ``mjx.step`` from these; ``qfrc_constraint``
+    is kept because the controller reads the contact force of the previous step from it.
+    """
+
+    qpos: jax.Array
+    qvel: jax.Array
+    qacc_warmstart: jax.Array
+    qfrc_constraint: jax.Array
+    mocap_pos: jax.Array
+    time: jax.Array
+
+
+class JumpState(NamedTuple):
+    """One jump in flight: its physics, its plan and target, and the episode bookkeeping."""
+
+    physics: Physics
+    plan: object  # planner.Plan
+    target: jax.Array
+    platform: jax.Array  # where the platform appears at apex
+    ep: episode.EpisodeState
+
+    @property
+    def done(self):
+        return self.ep.done
+
+
 def contact_force(data):
     """Net contact force on the foot, world frame, from the last physics step.
 
@@ -34,7 +63,12 @@ def contact_force(data):
 
 
 class Simulator:
-    """MJX engine for a ``SimConfig``; ``rollout`` is pure and can be jitted/vmapped/sharded."""
+    """MJX engine for a ``SimConfig``.
+
+    ``reset``/``step``/``record`` are the steppable core, written for one jump and vmappable:
+    the training pool (``jumpjax.pool``) and ``rollout`` (a fixed batch run to its end) both
+    loop over them. Everything is pure and can be jitted, vmapped and sharded.
+    """
 
     def __init__(self, cfg: SimConfig = SimConfig()):
         if cfg.float64 and not jax.config.jax_enable_x64:
@@ -46,36 +80,53 @@ class Simulator:
         self.robot = self.monopod.robot
         self.model = self.monopod.mjx_model()
         self.data0 = mjx.put_data(self.monopod.model, self.monopod.initial_data)
+        d = self.data0
+        self.physics0 = Physics(d.qpos, d.qvel, d.qacc_warmstart, d.qfrc_constraint, d.mocap_pos, d.time)
 
+    # ---- the steppable core (one jump) -------------------------------------------------
+    def reset(self, params: SimParams, target, action) -> JumpState:
+        """A jump at release from the settled start: plan, ballistic check, platform hidden."""
+        del params  # the plan depends on the action ranges (static) only
+        physics = self.physics0
+        dtype = physics.qpos.dtype
+        target, action = jnp.asarray(target, dtype), jnp.asarray(action, dtype)
+        plan, target, ep = episode.start(jnp, self.robot, action, target, physics.qpos, physics.qvel)
+        return JumpState(physics, plan, target, episode.platform_position(jnp, self.robot, target), ep)
+
+    def step(self, params: SimParams, state: JumpState) -> JumpState:
+        """One 1 ms control and physics step; an ended jump keeps stepping with its record frozen."""
+        p = state.physics
+        ep, tau, apex_now = episode.control(jnp, self.robot, params, state.plan, state.target, state.ep,
+                                            p.qpos, p.qvel, contact_force(p))
+        mocap = jnp.where(apex_now, state.platform[None, :], p.mocap_pos)
+        data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap,
+                                  time=p.time, ctrl=tau.astype(p.qpos.dtype))
+        new = mjx.step(self.model, data)
+        physics = Physics(*(x.astype(old.dtype) for x, old in zip(
+            (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
+        return state._replace(physics=physics, ep=ep)
+
+    def record(self, params: SimParams, state: JumpState) -> episode.JumpRecord:
+        """The jump's outcome so far (final once ``state.done``)."""
+        return episode.finish(jnp, self.robot, params, state.plan, state.target, state.ep)
+
+    # ---- a fixed batch -------------------------------------------------------------------
     def rollout(self, params: SimParams, targets, actions) -> Rollout:
-        """Runs a batch of jumps: targets (B, 3) and actions (B, 5) in [-1, 1]."""
+        """Runs a batch of jumps to their end: targets (B, 3) and actions (B, 5) in [-1, 1]."""
         targets, actions = _check_batch(targets, actions)
-        batch = targets.shape[0]
-        robot, model = self.robot, self.model
-        data = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), self.data0)
-        dtype = data.qpos.dtype
-        targets, actions = targets.astype(dtype), actions.astype(dtype)
-        plans, targets, ep = jax.vmap(lambda a, g, q, v: episode.start(jnp, robot, a, g, q, v))(
-            actions, targets, data.qpos, data.qvel)
-        platform = jax.vmap(lambda g: episode.platform_position(jnp, robot, g))(targets)
-        control = jax.vmap(lambda p, g, e, q, v, f: episode.control(jnp, robot, params, p, g, e, q, v, f))
-        step = jax.vmap(mjx.step, in_axes=(None, 0))
+        state = jax.vmap(self.reset, in_axes=(None, 0, 0))(params, targets, actions)
+        step = jax.vmap(self.step, in_axes=(None, 0))
 
         def not_finished(carry):
-            _, ep, k = carry
-            return (k < self.cfg.max_steps) & ~jnp.all(ep.done)
+            state, k = carry
+            return (k < self.cfg.max_steps) & ~jnp.all(state.done)
 
         def advance(carry):
-            data, ep, k = carry
-            ep, tau, apex_now = control(plans, targets, ep, data.qpos, data.qvel, contact_force(data))
-            mocap = jnp.where(apex_now[:, None, None], platform[:, None, :], data.mocap_pos)
-            stepped = step(model, data.replace(ctrl=tau, mocap_pos=mocap))
-            # mjx.step may widen some integer fields under x64; keep the carry's dtypes fixed
-            data = jax.tree.map(lambda new, old: new.astype(old.dtype), stepped, data)
-            return data, ep, k + 1
+            state, k = carry
+            return step(params, state), k + 1
 
-        _, ep, loop_steps = jax.lax.while_loop(not_finished, advance, (data, ep, jnp.int32(0)))
-        records = jax.vmap(lambda p, g, e: episode.finish(jnp, robot, params, p, g, e))(plans, targets, ep)
+        state, loop_steps = jax.lax.while_loop(not_finished, advance, (state, jnp.int32(0)))
+        records = jax.vmap(self.record, in_axes=(None, 0))(params, state)
         return Rollout(records, loop_steps)
 
 

@@ -1,10 +1,13 @@
-"""Guided RL training as one compiled program: collect, insert, sample and update.
+"""Guided RL training as one compiled program: a continuous jump pool feeding TD3.
 
-One iteration samples targets (each used for ``target_repeat`` consecutive episodes), picks
-actions (uniform while exploring, then actor + Gaussian noise), simulates the batch of jumps in
-MJX, inserts them into the device replay buffer and runs one TD3 update per collected episode.
-``train_chunk`` scans many iterations; the host sees the state only between chunks. Every
-function is pure in (``AgentState``, ``Hparams``), so seeds and sweeps are a ``vmap`` away.
+B slots each hold a jump in flight (``jumpjax.pool``). One iteration restarts the free slots with
+the next episodes of the run's target stream (each target for ``target_repeat`` consecutive
+episodes; uniform actions during the warm-up, then the *current* actor + Gaussian noise),
+advances every slot by K physics steps, harvests the jumps that ended into the device replay
+buffer and runs the gradient steps due (``updates_per_episode`` per harvested episode beyond the
+warm-up). ``train_chunk`` loops until an exact episode count; the host sees the state only
+between chunks. Every function is pure in (``AgentState``, ``Hparams``), so seeds and sweeps
+are a ``vmap`` away.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jumpjax import metrics, replay, td3
+from jumpjax import metrics, pool, replay, td3
 from jumpjax.config import SimParams
 from jumpjax.run_config import RunConfig
 from jumpjax.simulator import Simulator
@@ -41,7 +44,11 @@ class AgentState:
     buffer: replay.ReplayBuffer
     key: jax.Array  # uint32[2]: the stream of exploration and sampling randomness
     target_key: jax.Array  # uint32[2]: target j of the run is drawn from fold_in(target_key, j)
-    episodes: jax.Array  # int32: episodes collected so far
+    episodes: jax.Array  # int32: episodes harvested (ended, in the buffer) so far
+    started: jax.Array  # int32: episodes started so far (the next one's index)
+    slots: pool.Slots  # the jumps in flight
+    slot_obs: jax.Array  # (B, 6) observation each slot's jump was chosen from
+    slot_action: jax.Array  # (B, 5) the action it took
 
 
 def make_hparams(cfg: RunConfig) -> Hparams:
@@ -69,56 +76,77 @@ def buffer_capacity(cfg: RunConfig) -> int:
     return min(cfg.train.buffer_capacity, cfg.train.episodes)
 
 
-def init_agent(seed: int, cfg: RunConfig) -> AgentState:
+def init_agent(sim: Simulator, seed: int, cfg: RunConfig) -> AgentState:
     key = jax.random.PRNGKey(seed)
     agent_key, target_key, key = jax.random.split(key, 3)
+    slots = cfg.train.batch_jumps
     return AgentState(
         agent=td3.init(agent_key, cfg.td3),
         buffer=replay.init_buffer(buffer_capacity(cfg), _example_transition(cfg)),
-        key=key, target_key=target_key, episodes=jnp.zeros((), jnp.int32),
+        key=key, target_key=target_key, episodes=jnp.zeros((), jnp.int32), started=jnp.zeros((), jnp.int32),
+        slots=pool.empty(sim, SimParams.default(), slots),
+        slot_obs=jnp.zeros((slots, cfg.td3.obs_dim), jnp.float32),
+        slot_action=jnp.zeros((slots, cfg.td3.act_dim), jnp.float32),
     )
 
 
-def episode_targets(state: AgentState, cfg: RunConfig):
-    """Targets of the next ``batch_jumps`` episodes of the run's target stream."""
-    index = (state.episodes + jnp.arange(cfg.train.batch_jumps)) // cfg.train.target_repeat
-    draw = lambda j: sample_training_targets(jax.random.fold_in(state.target_key, j), 1)[0]
-    return jax.vmap(draw)(index)
+def targets_of(index, target_key, cfg: RunConfig):
+    """Targets of episodes ``index`` (any shape): episode j uses target j // target_repeat of the
+    run's target stream."""
+    draw = lambda j: sample_training_targets(jax.random.fold_in(target_key, j // cfg.train.target_repeat), 1)[0]
+    return jax.vmap(draw)(index.reshape(-1)).reshape(index.shape + (3,))
 
 
-def choose_actions(key, state: AgentState, cfg: RunConfig, hp: Hparams, obs):
+def choose_actions(key, actor_params, index, cfg: RunConfig, hp: Hparams, obs):
     """Uniform random for the run's first ``random_episodes`` episodes, then actor + noise."""
     act_key, random_key = jax.random.split(key)
-    explored = td3.explore_action(act_key, state.agent.actor_params, obs, hp.td3.expl_noise, cfg.td3)
+    explored = td3.explore_action(act_key, actor_params, obs, hp.td3.expl_noise, cfg.td3)
     uniform = td3.random_action(random_key, explored.shape)
-    is_random = (state.episodes + jnp.arange(obs.shape[0])) < cfg.train.random_episodes
-    return jnp.where(is_random[:, None], uniform, explored)
+    return jnp.where((index < cfg.train.random_episodes)[:, None], uniform, explored)
 
 
-def updates_due(episodes_before, cfg: RunConfig):
-    """Gradient steps after a batch: one per episode collected beyond the random warm-up."""
+def updates_due(episodes, cfg: RunConfig):
+    """Gradient steps due once ``episodes`` have been harvested: ``updates_per_episode`` per
+    episode beyond the random warm-up (the reference: one per episode after episode 1280)."""
     tc = cfg.train
-    after = episodes_before + tc.batch_jumps
-    learning = jnp.clip(after - jnp.maximum(episodes_before, tc.random_episodes), 0, tc.batch_jumps)
-    return jnp.floor(learning * tc.updates_per_episode).astype(jnp.int32)
+    return jnp.floor(jnp.maximum(episodes - tc.random_episodes, 0) * tc.updates_per_episode).astype(jnp.int32)
 
 
-def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
+LOG_SUMS = ("reward", "distance", "rpe", "feasible", "touchdown", "aborted", "singular", "nonfinite")
+
+
+def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict):
+    """Refill free slots, advance K steps, harvest up to ``end`` episodes, run the updates due."""
     tc = cfg.train
     key, act_key, update_key = jax.random.split(state.key, 3)
-    targets = episode_targets(state, cfg)
-    c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
+    c0 = jnp.asarray(cfg.sim.c0, dtype=jnp.result_type(float))
+    # 1. refill: episode j may start during the warm-up (j < random_episodes) or once the warm-up
+    #    has been harvested, so that the first learned action comes from an updated actor
+    free, rank = pool.free_ranks(state.slots)
+    index = state.started + rank
+    start = free & ((index < tc.random_episodes) | (state.episodes >= tc.random_episodes))
+    targets = targets_of(index, state.target_key, cfg).astype(c0.dtype)
     obs = observe(cfg, c0, targets)
-    actions = choose_actions(act_key, state, cfg, hp, obs)
-    records = sim.rollout(hp.sim, targets, actions).records
-    valid_action = jnp.all(jnp.isfinite(actions), axis=-1)
+    actions = choose_actions(act_key, state.agent.actor_params, index, cfg, hp, obs).astype(jnp.float32)
+    slots = pool.refill(sim, hp.sim, state.slots, start, index, targets, actions)
+    slot_obs = jnp.where(start[:, None], obs, state.slot_obs)
+    slot_action = jnp.where(start[:, None], actions, state.slot_action)
+    # 2. physics
+    slots, useful = pool.advance(sim, hp.sim, slots, tc.pool_steps)
+    # 3. harvest into the buffer (a masked insert of a variable count, fixed shape)
+    take = pool.harvest_mask(slots, end - state.episodes)
+    records = jax.vmap(sim.record, in_axes=(None, 0))(hp.sim, slots.jumps)
+    jump_targets = slots.jumps.target
+    valid_action = jnp.all(jnp.isfinite(slot_action), axis=-1)
     transitions = dict(
-        obs=obs, action=jnp.where(valid_action[:, None], actions, 0.0).astype(jnp.float32),
-        reward=records.reward.astype(jnp.float32), next_obs=observe(cfg, records.c_end, targets),
-        done=jnp.ones(tc.batch_jumps, jnp.float32))
-    buffer = replay.insert(state.buffer, transitions)
-    episodes = state.episodes + tc.batch_jumps
-    n_updates = updates_due(state.episodes, cfg)
+        obs=slot_obs, action=jnp.where(valid_action[:, None], slot_action, 0.0).astype(jnp.float32),
+        reward=records.reward.astype(jnp.float32), next_obs=observe(cfg, records.c_end, jump_targets),
+        done=jnp.ones(take.shape, jnp.float32))
+    buffer = replay.insert_masked(state.buffer, transitions, take)
+    episodes = state.episodes + jnp.sum(take, dtype=jnp.int32)
+    slots = slots._replace(index=jnp.where(take, pool.EMPTY, slots.index))
+    # 4. learning
+    n_updates = updates_due(episodes, cfg) - updates_due(state.episodes, cfg)
 
     def update(i, carry):
         agent, _ = carry
@@ -126,22 +154,54 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
         batch = replay.sample(buffer, sample_key, cfg.td3.batch_size)
         return td3.update(agent, batch, step_key, cfg.td3, hp.td3)
 
-    zero = dict(critic_loss=jnp.float32(jnp.nan), actor_loss=jnp.float32(jnp.nan), q_mean=jnp.float32(jnp.nan))
-    agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, zero))
-    rpe = metrics.rpe(records.c_end, targets, c0)
-    logs = dict(
-        reward=jnp.mean(records.reward), distance=jnp.mean(records.distance), rpe=jnp.mean(rpe),
-        feasible=jnp.mean(rpe <= metrics.FEASIBLE_RPE), touchdown=jnp.mean(records.touchdown),
-        aborted=jnp.mean(records.aborted), singular=jnp.mean(records.singular),
-        nonfinite=jnp.sum(records.nonfinite | ~valid_action), updates=n_updates,
-        physics_steps=jnp.sum(records.steps), **losses)
-    return AgentState(agent=agent, buffer=buffer, key=key, target_key=state.target_key, episodes=episodes), logs
+    agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
+    rpe = metrics.rpe(records.c_end, jump_targets, c0)
+    per_jump = dict(reward=records.reward, distance=records.distance, rpe=rpe, feasible=rpe <= metrics.FEASIBLE_RPE,
+                    touchdown=records.touchdown, aborted=records.aborted, singular=records.singular,
+                    nonfinite=records.nonfinite | ~valid_action)
+    sums = dict(
+        {k: sums[k] + jnp.sum(jnp.where(take, v, 0), dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+         for k, v in per_jump.items()},
+        harvested=sums["harvested"] + jnp.sum(take, dtype=jnp.int32), updates=sums["updates"] + n_updates,
+        useful_steps=sums["useful_steps"] + useful, computed_steps=sums["computed_steps"] + take.shape[0] * tc.pool_steps,
+        iterations=sums["iterations"] + 1, losses=losses)
+    state = AgentState(agent=agent, buffer=buffer, key=key, target_key=state.target_key, episodes=episodes,
+                       started=state.started + jnp.sum(start, dtype=jnp.int32), slots=slots,
+                       slot_obs=slot_obs, slot_action=slot_action)
+    return state, sums
 
 
-def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
-    """``chunk_episodes`` episodes of training; logs have a leading iteration axis."""
-    return jax.lax.scan(lambda s, _: _iteration(sim, cfg, s, hp), state, None,
-                        length=cfg.train.iterations_per_chunk)
+def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end):
+    """Trains until exactly ``end`` episodes have been harvested; returns (state, logs).
+
+    ``end`` is traced, so one compiled program serves every chunk of a run. Logs are summed over
+    the chunk's episodes and iterations (``summarize_logs`` turns them into means).
+    """
+    wide = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    nan = jnp.float32(jnp.nan)
+    sums = dict({k: jnp.zeros((), wide) for k in LOG_SUMS}, harvested=jnp.int32(0), updates=jnp.int32(0),
+                useful_steps=jnp.int32(0), computed_steps=jnp.int32(0), iterations=jnp.int32(0),
+                losses=dict(critic_loss=nan, actor_loss=nan, q_mean=nan))
+    end = jnp.minimum(jnp.asarray(end, jnp.int32), cfg.train.episodes)
+
+    def cond(carry):
+        return carry[0].episodes < end
+
+    def body(carry):
+        return _iteration(sim, cfg, carry[0], hp, end, carry[1])
+
+    return jax.lax.while_loop(cond, body, (state, sums))
+
+
+def summarize_logs(sums) -> dict:
+    """Host-side means of a chunk's summed logs (per episode; losses are the last update's)."""
+    n = np.maximum(np.asarray(sums["harvested"]), 1)
+    logs = {k: np.asarray(sums[k]) / n for k in LOG_SUMS if k != "nonfinite"}
+    logs.update(nonfinite=np.asarray(sums["nonfinite"]), updates=np.asarray(sums["updates"]),
+                episodes_harvested=np.asarray(sums["harvested"]), useful_steps=np.asarray(sums["useful_steps"]),
+                computed_steps=np.asarray(sums["computed_steps"]), iterations=np.asarray(sums["iterations"]),
+                **{k: np.asarray(v) for k, v in sums["losses"].items()})
+    return logs
 
 
 def greedy_actions(cfg: RunConfig, actor_params, targets):

@@ -256,3 +256,14 @@ def test_replay_of_the_authors_100k_jumps_lands_near_gazebo():
     np.testing.assert_array_equal(ours["aborted"], aborted[subset])
     assert result["gap_median_cm"] < 3.5, result
     assert result["gap_p75_cm"] < 9.0, result  # 10.9 with the pyramidal cone
+
+
+def test_platform_centre_sits_where_the_reference_moves_its_model():
+    """The reference moves the platform model to (x_tg, y_tg, z_tg - 0.25252); its SDF box is
+    centred on that pose, so the top lies half a thickness (5 mm) higher."""
+    from jumpjax import episode
+
+    monopod = load(SimConfig())
+    target = np.array([0.3, -0.2, 0.46])
+    np.testing.assert_allclose(episode.platform_position(np, monopod.robot, target), [0.3, -0.2, 0.46 - C0[2]])
+    assert monopod.model.geom_size[monopod.model.geom("platform").id, 2] == 0.005

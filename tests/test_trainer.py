@@ -23,37 +23,63 @@ def _params(state):
 
 
 def test_each_target_is_used_for_six_consecutive_episodes():
-    cfg = make_config("tiny", ["train.batch_jumps=24", "train.chunk_episodes=48", "train.episodes=144"])
-    state = trainer.init_agent(0, cfg)
-    first = np.asarray(trainer.episode_targets(state, cfg))
-    second = np.asarray(trainer.episode_targets(state.replace(episodes=jnp.int32(21)), cfg))
+    cfg = make_config("tiny")
+    key = jax.random.PRNGKey(3)
+    first = np.asarray(trainer.targets_of(jnp.arange(24), key, cfg))
+    second = np.asarray(trainer.targets_of(21 + jnp.arange(24), key, cfg))
     for block in range(4):
         assert np.all(first[6 * block:6 * block + 6] == first[6 * block])
     assert len({tuple(t) for t in first}) == 4
-    np.testing.assert_array_equal(second[:3], first[21:24])  # the stream continues across batches
+    np.testing.assert_array_equal(second[:3], first[21:24])  # episode j always gets the same target
     assert np.all(second[3] != second[2])
     assert np.all(second[3:9] == second[3])
 
 
-def test_random_exploration_then_noisy_policy():
-    cfg = make_config("tiny", ["train.random_episodes=10"])
+def test_uniform_warm_up_then_actor_plus_gaussian_noise():
+    """Episodes before ``random_episodes`` act uniformly, whatever the actor; later ones act
+    around the actor's output with the exploration std 0.4 of the reference."""
+    cfg = make_config("tiny", ["train.random_episodes=2000"])
     hp = trainer.make_hparams(cfg)
-    state = trainer.init_agent(0, cfg)
-    obs = trainer.observe(cfg, jnp.asarray(cfg.sim.c0), jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (24, 1)))
+    obs = trainer.observe(cfg, jnp.asarray(cfg.sim.c0), jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (4000, 1)))
+    index = jnp.arange(4000)
+    actors = [td3.init(jax.random.PRNGKey(s), cfg.td3).actor_params for s in (0, 1)]
     key = jax.random.PRNGKey(5)
-    actions = np.asarray(trainer.choose_actions(key, state, cfg, hp, obs))
-    act_key, random_key = jax.random.split(key)
-    np.testing.assert_array_equal(actions[:10], np.asarray(td3.random_action(random_key, (24, 5)))[:10])
-    noisy = np.asarray(td3.explore_action(act_key, state.agent.actor_params, obs, hp.td3.expl_noise, cfg.td3))
-    np.testing.assert_array_equal(actions[10:], noisy[10:])
-    later = np.asarray(trainer.choose_actions(key, state.replace(episodes=jnp.int32(10)), cfg, hp, obs))
-    np.testing.assert_array_equal(later, noisy)
+    a0, a1 = (np.asarray(trainer.choose_actions(key, p, index, cfg, hp, obs)) for p in actors)
+    np.testing.assert_array_equal(a0[:2000], a1[:2000])
+    assert np.all(np.abs(a0[:2000]) <= 1) and abs(np.std(a0[:2000]) - 1 / np.sqrt(3)) < 0.02
+    assert np.mean(a0[:2000]) == pytest.approx(0.0, abs=0.03)
+    residual = a0[2000:] - np.asarray(td3.policy(actors[0], obs[2000:], cfg.td3))
+    inside = np.abs(a0[2000:]) < 1
+    assert 0.37 < np.std(residual[inside]) < 0.42 and abs(np.mean(residual[inside])) < 0.02
+    assert not np.array_equal(a0[2000:], a1[2000:])
 
 
-@pytest.mark.parametrize("before, expected", [(0, 0), (24, 0), (36, 0), (48, 12), (60, 24), (480, 24)])
-def test_one_update_per_episode_after_the_warm_up(before, expected):
-    cfg = make_config("tiny", ["train.random_episodes=60"])  # batches of 24
-    assert int(trainer.updates_due(jnp.int32(before), cfg)) == expected
+@pytest.mark.parametrize("harvested, expected", [(0, 0), (59, 0), (60, 0), (61, 1), (100, 40)])
+def test_one_update_per_episode_after_the_warm_up(harvested, expected):
+    cfg = make_config("tiny", ["train.random_episodes=60"])
+    assert int(trainer.updates_due(jnp.int32(harvested), cfg)) == expected
+
+
+def test_pool_chunk_stops_at_exact_counts_and_holds_the_warm_up(tmp_path):
+    """A chunk ends at exactly its episode count; no learned episode starts before the whole
+    warm-up has been harvested; the buffer holds each harvested episode once."""
+    cfg = make_config("tiny", ["train.random_episodes=30", "train.batch_jumps=16", "train.pool_steps=7"])
+    from jumpjax.simulator import Simulator
+
+    sim = Simulator(cfg.sim)
+    hp = trainer.make_hparams(cfg)
+    state = trainer.init_agent(sim, 0, cfg)
+    chunk = jax.jit(lambda s, end: trainer.train_chunk(sim, cfg, s, hp, end))
+    state, sums = chunk(state, 30)
+    assert int(state.episodes) == 30 and int(sums["harvested"]) == 30
+    assert int(state.started) == 30  # 16 slots, but episode 30 waits for the warm-up to end
+    assert int(state.buffer.size) == 30 and int(sums["updates"]) == 0
+    state, sums = chunk(state, 37)
+    assert int(state.episodes) == 37 and int(state.buffer.size) == 37 and int(sums["updates"]) == 7
+    assert int(state.started) >= 37
+    rewards = np.asarray(state.buffer.data["reward"][:37])
+    assert np.all(np.isfinite(rewards)) and np.all(rewards >= 0)
+    assert int(sums["useful_steps"]) <= int(sums["computed_steps"])
 
 
 def _run(tmp_path, name, preset="tiny", overrides=(), seeds=(0,), sweep=(), stop_after=None, resume=False):
