@@ -13,6 +13,7 @@ report.md, figures (PNG and PDF) and videos.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -34,7 +35,14 @@ def parse_args(argv=None):
                         help="CEM iterations and population per target (default 10:64)")
     parser.add_argument("--video", type=int, default=0, metavar="N", help="render the first N evaluated jumps")
     parser.add_argument("--gl-backend", default=None, help="egl, osmesa or glfw (default: automatic)")
+    parser.add_argument("--accurate", action="store_true",
+                        help="evaluate with the accurate simulator (float64, Newton 4/4) whatever the run trained with")
+    parser.add_argument("--sim", action="append", default=[], metavar="FIELD=VALUE",
+                        help="evaluate with a changed SimConfig field, e.g. --sim ik=closed_form (repeatable)")
+    parser.add_argument("--workers", type=int, default=1, help="processes for the MuJoCo C engine")
     parser.add_argument("--out", default=None, help="output directory (default RUN_DIR/eval)")
+    parser.add_argument("--cache-dir", default=None,
+                        help="persistent XLA compilation cache (default $JUMPJAX_CACHE_DIR or ~/.cache/jumpjax/xla; 'none': off)")
     parser.add_argument("--no-progress", action="store_true")
     return parser.parse_args(argv)
 
@@ -55,10 +63,15 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     from tqdm.auto import tqdm
+    from jumpjax import xla_cache
+
+    cache = xla_cache.enable(args.cache_dir)
+    print(f"XLA compilation cache: {cache or 'off'}")
 
     from jumpjax import evaluation, model, render
     from jumpjax.experiment import Experiment
     from jumpjax.policy import Policy
+    from jumpjax.run_config import apply_overrides
     from jumpjax.targets import load_targets
 
     try:
@@ -76,6 +89,10 @@ def main(argv=None):
         if not 0 <= agents[0] < len(experiment.agents):
             raise ValueError(f"--agent {args.agent}: {args.run_dir} has {len(experiment.agents)} agent(s)")
         budget = _budget(args.oracle_budget) if args.oracle else None
+        sim_changes = [f"sim.{item}" for item in args.sim]
+        if args.accurate:
+            sim_changes = ["sim.float64=true", "sim.solver_iterations=4", "sim.ls_iterations=4"] + sim_changes
+        eval_cfg = apply_overrides(experiment.cfg, sim_changes)
         if args.video < 0:
             raise ValueError("--video N needs N >= 0")
     except (ValueError, FileNotFoundError) as err:
@@ -91,8 +108,9 @@ def main(argv=None):
         state = experiment.restore(step)
         for agent in agents:
             policy = Policy.from_state(experiment, state, agent)
+            policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
             for engine in engines:
-                result = evaluation.evaluate_policy(policy, targets, engine)
+                result = evaluation.evaluate_policy(policy, targets, engine, workers=args.workers)
                 evaluation.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}_{engine}.csv"))
                 results.append(result)
                 s = result["summary"]

@@ -29,6 +29,8 @@ def parse_args(argv=None):
     parser.add_argument("--stop-after", type=int, default=None, metavar="EPISODES",
                         help="stop (with a checkpoint) once this many episodes are done")
     parser.add_argument("--float32", action="store_true", help="simulate in float32 (faster on GPU, less faithful)")
+    parser.add_argument("--cache-dir", default=None,
+                        help="persistent XLA compilation cache (default $JUMPJAX_CACHE_DIR or ~/.cache/jumpjax/xla; 'none': off)")
     parser.add_argument("--no-progress", action="store_true")
     return parser.parse_args(argv)
 
@@ -52,6 +54,10 @@ def main(argv=None):
         jax.config.update("jax_enable_x64", True)
     from jumpjax.experiment import Experiment
     from jumpjax.run_config import make_config, sweep_grid
+    from jumpjax import xla_cache
+
+    cache = xla_cache.enable(args.cache_dir)
+    print(f"XLA compilation cache: {cache or 'off'}")
 
     try:
         if args.resume:

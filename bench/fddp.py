@@ -87,6 +87,8 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
     from jumpjax.baselines import fddp
 
     out.mkdir(parents=True, exist_ok=True)
+    if job_options.get("keep_references"):
+        (out / "references").mkdir(exist_ok=True)
     path = out / "targets.csv"
     wanted = dict(zip(indices.tolist(), targets))
     done = {}
@@ -98,6 +100,11 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
             done[index] = row
     order = [indices[k] for k in evaluation_order(len(indices))]
     jobs = [(int(i), wanted[int(i)], job_options) for i in order if int(i) not in done]
+    if jobs and path.is_file():
+        with path.open() as file:
+            header = file.readline().strip().split(",")
+        if header != list(fddp.RESULT_FIELDS):
+            raise ValueError(f"{path} has other columns than this version writes; use another --out")
     start = time.perf_counter()
     new_file = not path.is_file()
     with path.open("a", newline="") as file:
@@ -107,7 +114,12 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
         bar = tqdm(total=len(indices), initial=len(done), desc="FDDP", unit="target", dynamic_ncols=True)
         pool = multiprocessing.get_context("spawn").Pool(workers, initializer=fddp.init_worker)
         try:
-            for row in pool.imap_unordered(fddp.evaluate_job, jobs):
+            for result in pool.imap_unordered(fddp.evaluate_job, jobs):
+                row = result
+                if job_options.get("keep_references"):
+                    row, references = result
+                    if references is not None:
+                        np.savez_compressed(out / "references" / f"{row['index']}.npz", **references._asdict())
                 writer.writerow({k: f"{v:.7g}" if isinstance(v, float) else v for k, v in row.items()})
                 file.flush()
                 done[int(row["index"])] = {k: float(v) for k, v in row.items()}
@@ -123,6 +135,61 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
             bar.close()
     positions = [k for k, i in enumerate(indices.tolist()) if i in done]
     return [done[int(indices[k])] for k in positions], np.array(positions, dtype=int), time.perf_counter() - start
+
+
+def replay_all_in_mjx(out, rows, targets, cfg, chunk=64):
+    """Replays every saved solution in MJX (both starts); writes OUT/mjx.csv, returns its summary."""
+    import jax
+
+    jax.config.update("jax_enable_x64", cfg.float64)
+    from jumpjax import metrics
+    from jumpjax.baselines import fddp
+
+    saved = [(k, out / "references" / f"{int(row['index'])}.npz") for k, row in enumerate(rows)]
+    saved = [(k, path) for k, path in saved if path.is_file()]
+    if not saved:
+        return None
+    load = lambda path: fddp.References(**{name: value[()] if value.ndim == 0 else value
+                                           for name, value in np.load(path).items()})
+    start = time.perf_counter()
+    results = {}
+    for replay_start in fddp.REPLAY_STARTS:
+        replays = []
+        for first in range(0, len(saved), chunk):
+            part = [load(path) for _, path in saved[first:first + chunk]]
+            padded = part + [part[-1]] * (chunk - len(part))  # one compiled batch size
+            replays += fddp.replay_mjx(padded, cfg, start=replay_start)[:len(part)]
+        results[replay_start] = replays
+    seconds = time.perf_counter() - start
+    fields = ["index", "touchdown", "com_x", "com_y", "com_z", "foot_x", "foot_y", "foot_z", "rpe_com", "rpe_foot",
+              "gap_to_mujoco_c", "plan_start_rpe_com", "plan_start_rpe_foot"]
+    table = []
+    for (k, _), replay, plan_replay in zip(saved, results["simulator"], results["plan"]):
+        row, target = rows[k], targets[k]
+        c_foot = np.array([row["foot_x"], row["foot_y"], row["foot_z"]])
+        table.append({
+            "index": int(row["index"]), "touchdown": replay.touchdown,
+            **{f"com_{a}": v for a, v in zip("xyz", replay.com)}, **{f"foot_{a}": v for a, v in zip("xyz", replay.foot)},
+            "rpe_com": float(metrics.rpe(replay.com, target, np.asarray(cfg.c0))),
+            "rpe_foot": float(fddp.foot_rpe(replay.foot, target)),
+            "gap_to_mujoco_c": float(np.linalg.norm(replay.foot - c_foot)),
+            "plan_start_rpe_com": float(metrics.rpe(plan_replay.com, target, np.asarray(cfg.c0))),
+            "plan_start_rpe_foot": float(fddp.foot_rpe(plan_replay.foot, target)),
+        })
+    with (out / "mjx.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows({k: f"{v:.7g}" if isinstance(v, float) else v for k, v in r.items()} for r in table)
+    positions = [k for k, _ in saved]
+    column = lambda name: np.array([r[name] for r in table])
+    subset = targets[positions]
+    pick = lambda s: {k: s[k] for k in ("front_mean_rpe", "back_mean_rpe", "n_feasible")}
+    gaps = column("gap_to_mujoco_c")
+    return {"n_targets": len(table), "seconds": seconds, "solver_iterations": cfg.solver_iterations,
+            "rpe_foot": pick(metrics.summarize(column("rpe_foot"), subset)),
+            "rpe_com": pick(metrics.summarize(column("rpe_com"), subset)),
+            "plan_start_rpe_foot": pick(metrics.summarize(column("plan_start_rpe_foot"), subset)),
+            "median_gap_to_mujoco_c": float(np.median(gaps)), "n_gap_over_1cm": int(np.sum(gaps > 0.01))}
 
 
 def check_run_settings(out, settings):
@@ -185,6 +252,7 @@ def summarize(rows, targets, indices, spec, wall_clock, workers, max_iterations)
                                   "n_nonfinite")}
 
     elapsed, iterations = column("elapsed"), column("iterations")
+    cpu = column("cpu_time") if rows and "cpu_time" in rows[0] else np.full(len(rows), math.nan)
     summary = {
         "targets": spec, "n_targets": len(rows), "n_front": int(front.sum()), "n_back": int(back.sum()),
         "ours": {
@@ -194,6 +262,8 @@ def summarize(rows, targets, indices, spec, wall_clock, workers, max_iterations)
             "plan_start_rpe_com": ours("plan_start_rpe_com"),
             "front_mean_solve_time": float(elapsed[front].mean()) if front.any() else math.nan,
             "back_mean_solve_time": float(elapsed[back].mean()) if back.any() else math.nan,
+            "front_mean_cpu_time": float(cpu[front].mean()) if front.any() else math.nan,
+            "back_mean_cpu_time": float(cpu[back].mean()) if back.any() else math.nan,
             "mean_solve_time": float(elapsed.mean()),
             "median_solve_time": float(np.median(elapsed)),
             "mean_iterations": float(iterations.mean()),
@@ -242,12 +312,15 @@ def report(summary):
         "# FDDP baseline: ours (Crocoddyl on monopod.xml, replayed in MuJoCo C) vs the authors'",
         "",
         f"Targets: `{summary['targets']}`, {summary['n_targets']} of {summary['n_requested']} evaluated ({summary['n_front']} front, "
-        f"{summary['n_back']} back under the paper's masks). Max iterations {summary['max_iterations']}.",
+        f"{summary['n_back']} back under the paper's masks). FDDP: at most {summary['max_iterations']} iterations, "
+        f"th_stop {summary['stop_threshold']:g}.",
         "",
         "Replay in MuJoCo C from the simulator's release state (as GRL), and, in the last rows, from the "
         "optimiser's own x0" + (f"; SimConfig overrides {summary['sim_overrides']}" if summary["sim_overrides"]
                                 else "; default SimConfig") + ".",
-        "RPE in %, solve time in s per target (problem construction + FDDP solve).",
+        "RPE in %, solve time in s per target (problem construction + FDDP solve, wall clock; the CPU time of "
+        f"the solving process was front {f(summary['ours']['front_mean_cpu_time'], '.2f')} s, back "
+        f"{f(summary['ours']['back_mean_cpu_time'], '.2f')} s).",
         "",
         "| | front RPE | back RPE | feasible (RPE ≤ 10 %) | front solve time | back solve time |",
         "|---|---|---|---|---|---|",
@@ -275,6 +348,18 @@ def report(summary):
         f"Replay: {o['n_touchdown']} touchdowns; median distance between the replayed and the optimiser's touchdown "
         f"foot {f(100 * o['median_touchdown_gap'])} cm, {o['n_touchdown_gap_over_5cm']} above 5 cm (from the optimiser's x0: "
         f"{f(100 * o['plan_start_median_touchdown_gap'])} cm, {o['plan_start_n_touchdown_gap_over_5cm']} above 5 cm).",
+    ]
+    m = summary.get("mjx")
+    if m:
+        lines += [
+            "",
+            f"MJX replay ({m['n_targets']} solutions, {m['solver_iterations']} Newton iterations, {f(m['seconds'], '.0f')} s): "
+            f"foot RPE front {f(m['rpe_foot']['front_mean_rpe'])} / back {f(m['rpe_foot']['back_mean_rpe'])} %, "
+            f"{m['rpe_foot']['n_feasible']} feasible; CoM RPE front {f(m['rpe_com']['front_mean_rpe'])} / back "
+            f"{f(m['rpe_com']['back_mean_rpe'])} %; touchdown foot vs MuJoCo C: median "
+            f"{f(100 * m['median_gap_to_mujoco_c'], '.2f')} cm, {m['n_gap_over_1cm']} above 1 cm.",
+        ]
+    lines += [
         "",
         f"Wall clock of the whole run (all resumed sessions): {f(summary['wall_clock_s'] / 60)} min with {summary['workers']} worker(s) on "
         f"{summary['hardware']['cores']} cores ({summary['hardware']['cpu']}), load average at the end "
@@ -314,8 +399,12 @@ def main(argv=None):
     parser.add_argument("--out", default=DEFAULT_OUT, help="output directory (targets.csv, summary.json, report.md)")
     parser.add_argument("--every", type=int, default=1, help="evaluate every k-th target only (stratified subset)")
     parser.add_argument("--max-iterations", type=int, default=None, help="FDDP iteration cap (default 250)")
+    parser.add_argument("--stop-threshold", type=float, default=None,
+                        help="FDDP th_stop (default Crocoddyl's 1e-9, as the authors)")
     parser.add_argument("--max-minutes", type=float, default=None,
                         help="stop after this long; the targets done so far are a stratified subset")
+    parser.add_argument("--mjx", action="store_true",
+                        help="also replay every solution in MJX (saves OUT/references/*.npz, writes OUT/mjx.csv)")
     parser.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                         help="SimConfig override for the replay physics (repeatable)")
     args = parser.parse_args(argv)
@@ -331,11 +420,13 @@ def main(argv=None):
         indices, targets = select_targets(args.targets, args.every, cfg)
     except (ValueError, TypeError, FileNotFoundError) as error:
         sys.exit(f"error: {error}")
-    options = {"cfg": cfg, "max_iterations": args.max_iterations or fddp.MAX_ITERATIONS}
+    options = {"cfg": cfg, "max_iterations": args.max_iterations or fddp.MAX_ITERATIONS,
+               "stop_threshold": args.stop_threshold or fddp.STOP_THRESHOLD, "keep_references": args.mjx}
     out = Path(args.out)
     try:
         check_run_settings(out, {"targets": args.targets, "every": args.every, "sim": args.sim,
-                                 "max_iterations": options["max_iterations"]})
+                                 "max_iterations": options["max_iterations"],
+                                 "stop_threshold": options["stop_threshold"]})
     except ValueError as error:
         sys.exit(f"error: {error}")
     rows, positions, wall_clock = run(indices, targets, out, args.workers, options, args.max_minutes)
@@ -344,7 +435,9 @@ def main(argv=None):
     wall_clock = log_session(out, wall_clock, args)
     summary = summarize(rows, targets[positions], indices[positions], args.targets, wall_clock, args.workers,
                         options["max_iterations"])
-    summary.update(n_requested=len(indices), every=args.every, sim_overrides=args.sim, provenance=provenance(cfg))
+    summary.update(stop_threshold=options["stop_threshold"], n_requested=len(indices), every=args.every, sim_overrides=args.sim, provenance=provenance(cfg))
+    if args.mjx:
+        summary["mjx"] = replay_all_in_mjx(out, rows, targets[positions], cfg)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "report.md").write_text(report(summary))
     print(report(summary))

@@ -34,6 +34,7 @@ def main(argv=None):
     parser.add_argument("--engine", choices=("mjx", "mujoco", "both"), default="mjx")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="sim.FIELD=VALUE")
     parser.add_argument("--every", type=int, default=1, help="replay every k-th target only")
+    parser.add_argument("--workers", type=int, default=1, help="processes for the MuJoCo C engine")
     parser.add_argument("--out", help="write the full comparison as JSON")
     args = parser.parse_args(argv)
     cfg = apply_overrides(RunConfig(), args.overrides)
@@ -45,7 +46,7 @@ def main(argv=None):
         subset = slice(None, None, args.every) if args.every > 1 else None
         for engine in engines:
             t = time.perf_counter()
-            ours = reference_replay.run(reference, engine, cfg.sim, subset=subset)
+            ours = reference_replay.run(reference, engine, cfg.sim, subset=subset, workers=args.workers)
             result = reference_replay.compare(reference, ours, subset)
             result.update(episodes=episodes, engine=engine, seconds=round(time.perf_counter() - t, 1))
             rows.append(result)

@@ -1,8 +1,9 @@
-"""Throughput of batched jumps in MJX against batch size, and MuJoCo C one jump at a time.
+"""Throughput of the MJX jump pool at steady state per simulator mode, and MuJoCo C one jump at a time.
 
 Prints versions and device first, a table last, and writes every number to --out (JSON).
 Actions are uniform in [-1, 1]^5 (the exploration phase), targets from the training cylinder.
-  python bench/throughput.py --batches 64,256,1024,4096 --c-jumps 32 --out bench.json
+  python bench/throughput.py --modes accurate,fast --pool 1024:10,4096:10 --c-jumps 32 --out bench.json
+(--batches adds the old fixed-batch rollout, which waits for each batch's slowest jump.)
 The batch is sharded over all local devices; on CPU, --host-devices N (or
 XLA_FLAGS=--xla_force_host_platform_device_count=N) splits it over N host devices.
 "first call" is compile + first run; "compile" (JSON compile_s) is the ahead-of-time
@@ -24,7 +25,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
 
-from jumpjax import SimConfig, SimParams, Simulator, mujoco_c  # noqa: E402
+from jumpjax import SimConfig, SimParams, Simulator, mujoco_c, pool  # noqa: E402
 from jumpjax.model import load  # noqa: E402
 from jumpjax.targets import sample_training_targets  # noqa: E402
 
@@ -95,16 +96,53 @@ def bench_c(n_jumps):
     return row
 
 
+MODES = {  # name: SimConfig overrides
+    "accurate": {},  # float64, Newton 4/4, the reference's numeric IK: evaluation and parity
+    "accurate-closed": {"ik": "closed_form"},
+    "fast": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},
+    "fast2": {"float64": False, "solver_iterations": 2, "ls_iterations": 2},
+    "fast-closed": {"float64": False, "solver_iterations": 1, "ls_iterations": 1, "ik": "closed_form"},
+}
+
+
+def bench_pool(cfg, slots, steps, rounds=(3, 8)):
+    """The pool at steady state: two runs of ``pool.collect`` over r * B jumps, each stopped
+    once (r - 2) * B are harvested, so no slot ever empties (no final drain); their difference
+    removes the common ramp-up."""
+    sim = Simulator(cfg)
+    params = SimParams.default()
+    fn = jax.jit(lambda t, a, stop: pool.collect(sim, params, t, a, slots, steps, stop))
+    runs = []
+    for r in rounds:
+        targets, actions = inputs(r * slots, seed=r)
+        t = time.perf_counter()
+        stop = np.int32((r - 2) * slots)
+        compiled = fn.lower(targets, actions, stop).compile()
+        compile_s = time.perf_counter() - t
+        jax.block_until_ready(compiled(targets, actions, stop))
+        t = time.perf_counter()
+        _, iterations, useful, computed, harvested = jax.block_until_ready(compiled(targets, actions, stop))
+        runs.append(dict(seconds=time.perf_counter() - t, jumps=int(harvested), useful=int(useful),
+                         computed=int(computed), compile_s=compile_s))
+    a, b = runs
+    dt = b["seconds"] - a["seconds"]
+    row = dict(slots=slots, pool_steps=steps, seconds=dt, jumps_per_s=(b["jumps"] - a["jumps"]) / dt,
+               useful_steps_per_s=(b["useful"] - a["useful"]) / dt, computed_steps_per_s=(b["computed"] - a["computed"]) / dt,
+               useful_fraction=(b["useful"] - a["useful"]) / (b["computed"] - a["computed"]), compile_s=a["compile_s"],
+               runs=runs)
+    print(f"pool B {slots:>6} K {steps:>3}: {row['jumps_per_s']:9.0f} jumps/s  {row['useful_steps_per_s'] / 1e6:7.3f} M useful"
+          f" / {row['computed_steps_per_s'] / 1e6:7.3f} M computed steps/s (useful {row['useful_fraction']:.2f}; "
+          f"compile {a['compile_s']:.1f} s)", flush=True)
+    return row
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--batches", default="64,256,1024,4096")
+    parser.add_argument("--modes", default="accurate,fast", help=f"comma list of {', '.join(MODES)}")
+    parser.add_argument("--pool", default="1024:10,4096:10", help="comma list of SLOTS:K for the pool at steady state")
+    parser.add_argument("--batches", default="", help="comma list of fixed-batch rollout sizes (the old engine)")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--c-jumps", type=int, default=32, help="0 skips the MuJoCo C baseline")
-    parser.add_argument("--float32", action="store_true", help="also measure MJX in float32")
-    parser.add_argument("--float32-batches", default=None,
-                        help="comma list of batches for float32 (default: --batches)")
-    parser.add_argument("--float32-only", action="store_true", help="measure MJX in float32 only")
-    parser.add_argument("--iterations", default="4", help="comma list of MJX Newton iterations")
     parser.add_argument("--host-devices", type=int, default=0,
                         help="split the batch over N CPU host devices (sets XLA_FLAGS before JAX starts)")
     parser.add_argument("--out", default=None)
@@ -117,36 +155,36 @@ def main():
                   device_kind=jax.devices()[0].device_kind)
     header.update(xla_flags=os.environ.get("XLA_FLAGS", ""), cpu_count=os.cpu_count())
     print(json.dumps(header), flush=True)
-    batches = [int(b) for b in args.batches.split(",")]
-    batches32 = [int(b) for b in args.float32_batches.split(",")] if args.float32_batches else batches
-    results = dict(header=header, args=vars(args), mjx=[])
+    results = dict(header=header, args=vars(args), mjx=[], pool=[])
 
     def save():
         if args.out:
             with open(args.out, "w") as f:
                 json.dump(results, f, indent=1)
 
-    dtypes = [False] if args.float32_only else ([True, False] if args.float32 else [True])
-    for iterations in (int(i) for i in args.iterations.split(",")):
-        for float64 in dtypes:
-            if not float64:
-                jax.config.update("jax_enable_x64", False)
-            cfg = SimConfig(solver_iterations=iterations, float64=float64)
-            print(f"-- MJX, Newton iterations {iterations}, {'float64' if float64 else 'float32'}", flush=True)
-
-            def on_row(row, iterations=iterations, float64=float64):
-                results["mjx"].append(dict(row, iterations=iterations, float64=float64))
+    for mode in args.modes.split(","):
+        cfg = SimConfig(**MODES[mode])
+        print(f"-- MJX, mode {mode}: {MODES[mode] or 'defaults'}", flush=True)
+        for spec in (s for s in args.pool.split(",") if s):
+            slots, steps = (int(x) for x in spec.split(":"))
+            results["pool"].append(dict(bench_pool(cfg, slots, steps), mode=mode))
+            save()
+        if args.batches:
+            def on_row(row, mode=mode):
+                results["mjx"].append(dict(row, mode=mode))
                 save()
 
-            bench_mjx(cfg, batches if float64 else batches32, args.repeats, on_row)
-            jax.config.update("jax_enable_x64", True)
+            bench_mjx(cfg, [int(b) for b in args.batches.split(",")], args.repeats, on_row)
     if args.c_jumps:
         results["mujoco_c"] = bench_c(args.c_jumps)
     save()
-    print("\nbatch  iters  dtype    jumps/s   useful Msteps/s  computed Msteps/s  first call [s]")
+    print("\nmode              slots   K   jumps/s  useful Msteps/s  computed Msteps/s  useful/computed")
+    for r in results["pool"]:
+        print(f"{r['mode']:<16} {r['slots']:>6} {r['pool_steps']:>3} {r['jumps_per_s']:>9.0f} {r['useful_steps_per_s'] / 1e6:>12.3f}"
+              f" {r['computed_steps_per_s'] / 1e6:>16.3f} {r['useful_fraction']:>12.2f}")
     for r in results["mjx"]:
-        print(f"{r['batch']:>7} {r['iterations']:>4} {'f64' if r['float64'] else 'f32':>6} {r['jumps_per_s']:>10.0f} "
-              f"{r['useful_steps_per_s'] / 1e6:>12.3f} {r['computed_steps_per_s'] / 1e6:>16.3f} {r['compile_and_first']:>12.1f}")
+        print(f"fixed batch {r['mode']:<12} {r['batch']:>7} {r['jumps_per_s']:>10.0f} jumps/s "
+              f"{r['useful_steps_per_s'] / 1e6:>8.3f} useful / {r['computed_steps_per_s'] / 1e6:.3f} computed Msteps/s")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,13 @@
 """jumpjax: guided reinforcement learning for a jumping monopod, batched on MuJoCo MJX."""
 
+import contextlib
+import io
+
+# mujoco.mjx prints "Failed to import warp" when its optional Warp backend is absent (always, on
+# CPU and with JAX's own GPU backend): import it once, quietly, before anything else does.
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx  # noqa: F401
+
 from jumpjax.config import SimConfig, SimParams
 from jumpjax.simulator import Rollout, Simulator
 

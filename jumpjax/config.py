@@ -65,6 +65,11 @@ class SimConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {allowed}, got {getattr(self, name)!r}")
 
+    def accurate(self) -> "SimConfig":
+        """The same robot with the accurate solver settings (float64, Newton 4/4): evaluation and
+        the MJX-vs-MuJoCo C parity use these, whatever a fast training mode trains with."""
+        return dataclasses.replace(self, float64=True, solver_iterations=4, ls_iterations=4)
+
     @property
     def max_steps(self) -> int:
         return int(round(self.timeout / 0.001)) + 2  # 0.001 s: the MJCF timestep (episode.DT)

@@ -47,7 +47,7 @@ def summarize_jumps(targets, c_end, physical, reward, c0) -> dict:
             "n_zero_reward": int(np.sum(reward == 0.0)), "n_targets": len(reward)}
 
 
-def evaluate_policy(policy: Policy, targets, engine: str = "mjx") -> dict:
+def evaluate_policy(policy: Policy, targets, engine: str = "mjx", workers: int = 1) -> dict:
     """Deterministic jumps of ``policy`` to targets (N, 3) in engine 'mjx' or 'mujoco'.
 
     Returns step, agent, engine, seconds (actions and jumps; the first MJX call of a batch
@@ -65,7 +65,7 @@ def evaluate_policy(policy: Policy, targets, engine: str = "mjx") -> dict:
     if engine == "mjx":
         records = mjx_rollout(policy.cfg.sim)(policy.hparams.sim, targets, actions).records
     else:
-        records = mujoco_c.rollout(policy.hparams.sim, targets, actions, policy.cfg.sim)
+        records = mujoco_c.rollout(policy.hparams.sim, targets, actions, policy.cfg.sim, workers=workers)
     records = {k: np.asarray(v) for k, v in jax.device_get(records)._asdict().items()}
     seconds = time.perf_counter() - start
     physical = planner.action_to_physical(np, actions.astype(np.float64), policy.cfg.sim.action_ranges)

@@ -59,12 +59,14 @@ class Experiment:
             raise ValueError("an experiment needs at least one agent")
         self.cfg, self.run_dir, self.agents = cfg, run_dir, agents
         self.sim = Simulator(cfg.sim)
+        accurate = cfg.train.eval_accurate and jax.config.jax_enable_x64 and cfg.sim.accurate() != cfg.sim
+        self.eval_sim = Simulator(cfg.sim.accurate()) if accurate else self.sim
         self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
         self.mesh = self._mesh(len(agents))
         self._chunk = jax.jit(jax.vmap(lambda s, h, end: trainer.train_chunk(self.sim, cfg, s, h, end),
                                        in_axes=(0, 0, None)), donate_argnums=0)
         eval_targets = load_targets(cfg.train.eval_targets)
-        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.sim, cfg, p, h, eval_targets)["summary"]))
+        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, eval_targets)["summary"]))
 
     # ---- construction -------------------------------------------------------------------
     @staticmethod

@@ -58,12 +58,25 @@ def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
         return stop.value
 
 
-def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig()) -> episode.JumpRecord:
-    """Jumps one after another; returns the records stacked like the MJX engine's."""
+def _jumps(args):
+    params, targets, actions, cfg = args
+    monopod = load(cfg)
+    return [jump(monopod, params, g, a) for g, a in zip(targets, actions)]
+
+
+def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), workers: int = 1) -> episode.JumpRecord:
+    """Jumps one after another (or split over ``workers`` processes); returns the records
+    stacked like the MJX engine's, in the order of the targets."""
     targets, actions = np.asarray(targets, dtype=np.float64), np.asarray(actions, dtype=np.float64)
     if targets.ndim != 2 or targets.shape[1] != 3 or actions.shape != (targets.shape[0], 5):
         raise ValueError(f"expected targets (B, 3) and actions (B, 5), got {targets.shape} and {actions.shape}")
-    monopod = load(cfg)
     params = numpy_params(params)
-    records = [jump(monopod, params, g, a) for g, a in zip(targets, actions)]
+    if workers > 1 and len(targets) > 1:
+        import multiprocessing
+
+        parts = [(params, t, a, cfg) for t, a in zip(np.array_split(targets, workers), np.array_split(actions, workers))]
+        with multiprocessing.get_context("spawn").Pool(workers) as processes:
+            records = [r for part in processes.map(_jumps, parts) for r in part]
+    else:
+        records = _jumps((params, targets, actions, cfg))
     return episode.JumpRecord(*(np.stack(field) for field in zip(*records)))

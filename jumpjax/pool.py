@@ -63,20 +63,22 @@ def refill(sim: Simulator, params, slots: Slots, start, index, targets, actions)
     return Slots(jax.tree.map(pick, fresh, slots.jumps), jnp.where(start, index, slots.index))
 
 
-def collect(sim: Simulator, params, targets, actions, slots: int, steps: int):
+def collect(sim: Simulator, params, targets, actions, slots: int, steps: int, stop=None):
     """Runs a fixed list of jumps through a pool of ``slots`` slots, K = ``steps`` per iteration.
 
-    Returns (records in episode order, loop iterations, useful steps, computed steps). With any
-    B and K the records equal ``rollout``'s for the same targets and actions; it is how the
-    tests and the throughput benchmark drive the pool without a learner.
+    Returns (records in episode order, loop iterations, useful steps, computed steps, harvested).
+    With any B and K the records equal ``rollout``'s for the same targets and actions; it is how
+    the tests and the throughput benchmark drive the pool without a learner. ``stop`` ends the
+    loop once that many jumps were harvested (the benchmark stops before the final drain).
     """
     n = targets.shape[0]
+    stop = n if stop is None else stop
     pool = empty(sim, params, slots, targets.dtype)
     example = jax.vmap(sim.record, in_axes=(None, 0))(params, pool.jumps)
     records = jax.tree.map(lambda x: jnp.zeros((n,) + x.shape[1:], x.dtype), example)
 
     def cond(carry):
-        return carry[2] < n
+        return carry[2] < stop
 
     def body(carry):
         pool, records, harvested, started, iterations, useful = carry
@@ -95,6 +97,6 @@ def collect(sim: Simulator, params, targets, actions, slots: int, steps: int):
         return pool, records, harvested + jnp.sum(take, dtype=jnp.int32), started, iterations + 1, useful + used
 
     zero = jnp.int32(0)
-    _, records, _, _, iterations, useful = jax.lax.while_loop(
+    _, records, harvested, _, iterations, useful = jax.lax.while_loop(
         cond, body, (pool, records, zero, zero, zero, zero))
-    return records, iterations, useful, iterations * steps * slots
+    return records, iterations, useful, iterations * steps * slots, harvested

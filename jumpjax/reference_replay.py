@@ -32,7 +32,7 @@ def gazebo_aborted(c_end) -> np.ndarray:
 
 
 def run(reference: dict, engine: str = "mjx", cfg: SimConfig = SimConfig(), params: SimParams | None = None,
-        subset=None) -> dict:
+        subset=None, workers: int = 1) -> dict:
     """Our landing (c_end) and abort flags for the reference's actions, in MJX or MuJoCo C."""
     targets, actions = reference["target"], reference["action"]
     if subset is not None:
@@ -48,7 +48,7 @@ def run(reference: dict, engine: str = "mjx", cfg: SimConfig = SimConfig(), para
     elif engine == "mujoco":
         from jumpjax import mujoco_c
 
-        records = mujoco_c.rollout(params, targets, actions, cfg)
+        records = mujoco_c.rollout(params, targets, actions, cfg, workers=workers)
     else:
         raise ValueError(f"engine must be 'mjx' or 'mujoco', got {engine!r}")
     return dict(c_end=np.asarray(records.c_end, dtype=np.float64), aborted=np.asarray(records.aborted),

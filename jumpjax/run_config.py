@@ -37,6 +37,7 @@ class TrainConfig:
     checkpoint_episodes: tuple[int, ...] = MILESTONES  # kept checkpoints (first chunk at or after)
     checkpoint_every: int = 10_000  # also a rolling 'latest' checkpoint for --resume
     normalize_obs: bool = False  # affine map of (c0, c_tg) onto roughly [-1, 1]
+    eval_accurate: bool = True  # evaluate with sim.accurate() (needs 64-bit JAX), whatever trains
     eval_targets: str = "grid"  # the 726-point test grid, 'random:N:SEED' or a CSV file of x, y, z
     seed: int = 0
 
@@ -66,12 +67,17 @@ class RunConfig:
     sim_params: SimParams = SimParams()
 
 
+FAST_SIM = {"sim.float64": False, "sim.solver_iterations": 1, "sim.ls_iterations": 1}
+
 PRESETS: dict[str, dict[str, Any]] = {
     # the reference settings, 100k episodes (batch size per backend: BACKEND_DEFAULTS)
     "paper": {},
-    # a CPU run of a few minutes that visibly learns
+    # the reference settings, trained in the fast simulator mode (float32, one Newton iteration)
+    "fast": FAST_SIM,
+    # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK)
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
-              "train.eval_every": 4000, "train.checkpoint_episodes": (4000, 8000, 12_000)},
+              "train.eval_every": 4000, "train.checkpoint_episodes": (4000, 8000, 12_000),
+              "sim.ik": "closed_form", **FAST_SIM},
     # CI-sized smoke run
     "tiny": {"train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
              "train.random_episodes": 48, "train.eval_every": 48, "train.checkpoint_episodes": (48, 96),
@@ -182,7 +188,7 @@ def make_config(preset: str = "paper", overrides: list[str] = (), backend: str =
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
     defaults = {k: v for k, v in BACKEND_DEFAULTS.get(backend, {}).items()
-                if preset == "paper" and k not in PRESETS[preset]}
+                if preset in ("paper", "fast") and k not in PRESETS[preset]}
     cfg = apply_overrides(RunConfig(), {**defaults, **PRESETS[preset]})
     return apply_overrides(cfg, list(overrides))
 

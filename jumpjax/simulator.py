@@ -8,6 +8,7 @@ their records frozen); the training pool (``jumpjax.pool``) refills ended slots 
 
 from __future__ import annotations
 
+import contextlib
 from typing import NamedTuple
 
 import jax
@@ -78,42 +79,59 @@ class Simulator:
         self.cfg = cfg
         self.monopod: Monopod = load(cfg)
         self.robot = self.monopod.robot
-        self.model = self.monopod.mjx_model()
-        self.data0 = mjx.put_data(self.monopod.model, self.monopod.initial_data)
+        with self._precision():
+            self.model = self.monopod.mjx_model()
+            self.data0 = mjx.put_data(self.monopod.model, self.monopod.initial_data)
         d = self.data0
         self.physics0 = Physics(d.qpos, d.qvel, d.qacc_warmstart, d.qfrc_constraint, d.mocap_pos, d.time)
+        self.dtype = d.qpos.dtype
+
+    def _precision(self):
+        """``SimConfig.float64`` decides the simulator's precision: a float32 simulator is traced
+        with 64-bit types off, even inside a float64 program (e.g. a float32 training run's
+        evaluation, or the fast mode)."""
+        return contextlib.nullcontext() if self.cfg.float64 else jax.enable_x64(False)
+
+    def _params(self, params: SimParams) -> SimParams:
+        return jax.tree.map(lambda x: jnp.asarray(x, self.dtype), params)
 
     # ---- the steppable core (one jump) -------------------------------------------------
     def reset(self, params: SimParams, target, action) -> JumpState:
         """A jump at release from the settled start: plan, ballistic check, platform hidden."""
         del params  # the plan depends on the action ranges (static) only
-        physics = self.physics0
-        dtype = physics.qpos.dtype
-        target, action = jnp.asarray(target, dtype), jnp.asarray(action, dtype)
-        plan, target, ep = episode.start(jnp, self.robot, action, target, physics.qpos, physics.qvel)
-        return JumpState(physics, plan, target, episode.platform_position(jnp, self.robot, target), ep)
+        with self._precision():
+            physics = self.physics0
+            target, action = jnp.asarray(target, self.dtype), jnp.asarray(action, self.dtype)
+            plan, target, ep = episode.start(jnp, self.robot, action, target, physics.qpos, physics.qvel)
+            return JumpState(physics, plan, target, episode.platform_position(jnp, self.robot, target), ep)
 
     def step(self, params: SimParams, state: JumpState) -> JumpState:
         """One 1 ms control and physics step; an ended jump keeps stepping with its record frozen."""
-        p = state.physics
-        ep, tau, apex_now = episode.control(jnp, self.robot, params, state.plan, state.target, state.ep,
-                                            p.qpos, p.qvel, contact_force(p))
-        mocap = jnp.where(apex_now, state.platform[None, :], p.mocap_pos)
-        data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap,
-                                  time=p.time, ctrl=tau.astype(p.qpos.dtype))
-        new = mjx.step(self.model, data)
-        physics = Physics(*(x.astype(old.dtype) for x, old in zip(
-            (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
-        return state._replace(physics=physics, ep=ep)
+        with self._precision():
+            params, p = self._params(params), state.physics
+            ep, tau, apex_now = episode.control(jnp, self.robot, params, state.plan, state.target, state.ep,
+                                                p.qpos, p.qvel, contact_force(p))
+            mocap = jnp.where(apex_now, state.platform[None, :], p.mocap_pos)
+            data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap,
+                                      time=p.time, ctrl=tau.astype(p.qpos.dtype))
+            new = mjx.step(self.model, data)
+            physics = Physics(*(x.astype(old.dtype) for x, old in zip(
+                (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
+            return state._replace(physics=physics, ep=ep)
 
     def record(self, params: SimParams, state: JumpState) -> episode.JumpRecord:
         """The jump's outcome so far (final once ``state.done``)."""
-        return episode.finish(jnp, self.robot, params, state.plan, state.target, state.ep)
+        with self._precision():
+            return episode.finish(jnp, self.robot, self._params(params), state.plan, state.target, state.ep)
 
     # ---- a fixed batch -------------------------------------------------------------------
     def rollout(self, params: SimParams, targets, actions) -> Rollout:
         """Runs a batch of jumps to their end: targets (B, 3) and actions (B, 5) in [-1, 1]."""
         targets, actions = _check_batch(targets, actions)
+        with self._precision():
+            return self._rollout(params, targets, actions)
+
+    def _rollout(self, params, targets, actions) -> Rollout:
         state = jax.vmap(self.reset, in_axes=(None, 0, 0))(params, targets, actions)
         step = jax.vmap(self.step, in_axes=(None, 0))
 

@@ -19,7 +19,7 @@ def jumps():
 def test_pool_yields_exactly_the_rollout_jumps(sim, rollout, jumps, slots, steps):
     targets, actions = jumps
     params = SimParams.default()
-    records, iterations, useful, computed = jax.jit(
+    records, iterations, useful, computed, harvested = jax.jit(
         lambda t, a: pool.collect(sim, params, t, a, slots, steps))(targets, actions)
     expected = rollout(targets, actions).records
     for name, value in expected._asdict().items():
@@ -28,6 +28,7 @@ def test_pool_yields_exactly_the_rollout_jumps(sim, rollout, jumps, slots, steps
     # every useful step is a step of a jump that had not ended: their count is the jumps' steps
     assert int(useful) == int(np.sum(np.asarray(expected.steps) + 1))
     assert int(computed) == int(iterations) * slots * steps and int(useful) <= int(computed)
+    assert int(harvested) == len(targets)
 
 
 def test_harvest_takes_the_first_ended_slots_up_to_the_cap(sim):

@@ -13,9 +13,10 @@ module does the same on this project's robot and physics:
 * ``solve``: ``SolverFDDP``, warm-started from x0 repeated and quasi-static controls.
 * ``replay_mujoco``: the optimised torques as feed-forward plus the optimised states as PD
   references, at 1 kHz in MuJoCo C, with the platform appearing under the target at the apex and
-  touchdown detected as in the GRL episode.
+  touchdown detected as in the GRL episode; ``replay_mjx`` does the same for a batch in MJX.
 * ``foot_rpe``: the reference's foot-based FDDP error (the metric of the paper's FDDP numbers);
   ``jumpjax.metrics.rpe`` gives the project's CoM-based one.
+* ``evaluate``: one target, solved and replayed, as one results row (``bench/fddp.py`` runs grids).
 
 Crocoddyl and Pinocchio are an optional extra (``pip install -e ".[fddp]"``).
 """
@@ -49,10 +50,11 @@ MU = 0.8  # friction coefficient of the cone cost
 BAUMGARTE_GAINS = np.array([0.0, 50.0])
 MAX_ITERATIONS = 250
 INITIAL_REGULARIZATION = 0.1
+STOP_THRESHOLD = 1e-9  # Crocoddyl's default th_stop, which the authors kept
 TAU_MAX = 8.0  # leg effort limit [Nm]; the MJCF parser reads it as infinite
 BASE_RANGE = 100.0  # base translation limits of the reference URDF [m]
 BASE_VELOCITY_LIMIT = 100.0  # not given by the reference; far above any jump [m/s]
-LEG_STATE_PENALTY = (2.0, 0.3, 0.3)  # HAA, HFE, KFE, on positions and velocities (§8)
+LEG_STATE_PENALTY = (2.0, 0.3, 0.3)  # HAA, HFE, KFE, on positions and velocities (our reading of §8)
 ROOT_JOINT = "root_joint"  # Crocoddyl's floating-base actuation recognises the root by this name
 FOOT_FRAME = "lf_foot"
 
@@ -63,7 +65,6 @@ class PhaseWeights:
 
     friction: float = 0.0
     foot: float = 0.0  # foot placement (translation and the foot frame's initial orientation)
-    foot_velocity: float = 0.0
     com: float = 0.0
     state_regularization: float = 0.0
     state_bounds: float = 0.0
@@ -261,13 +262,12 @@ def plan_jump(robot: PinocchioMonopod, x0, target, cfg: SimConfig = SimConfig())
 
 
 class _Phases:
-    """Factory of the action models of one problem (costs shared by their phase's knots)."""
+    """Factory of the action models of one problem's phases (one model per knot)."""
 
-    def __init__(self, robot: PinocchioMonopod, x0, weights: JumpWeights):
+    def __init__(self, robot: PinocchioMonopod, x0):
         self.robot, self.state, self.actuation = robot, robot.state, robot.actuation
         self.nu = robot.actuation.nu
         self.x0 = np.asarray(x0, dtype=float)
-        self.weights = weights
         penalty = np.r_[np.zeros(3), LEG_STATE_PENALTY, np.zeros(3), LEG_STATE_PENALTY]
         self.state_activation = crocoddyl.ActivationModelWeightedQuad(penalty**2)
         limits = (
@@ -279,7 +279,7 @@ class _Phases:
         self.actuation_bounds = crocoddyl.ActivationBounds(-effort, effort)
         self.cone = crocoddyl.FrictionCone(np.eye(3), MU, 4, True)
 
-    def _costs(self, w: PhaseWeights, nu, foot=None, com=None, contact=False, impulse=False):
+    def _costs(self, w: PhaseWeights, nu, foot=None, com=None, contact=False):
         state, costs = self.state, crocoddyl.CostModelSum(self.state, nu)
         foot_id = self.robot.foot_id
         if contact and w.friction:
@@ -290,9 +290,6 @@ class _Phases:
         if foot is not None and w.foot:
             residual = crocoddyl.ResidualModelFramePlacement(state, foot_id, foot, nu)
             costs.addCost("foot", crocoddyl.CostModelResidual(state, residual), w.foot)
-        if foot is not None and w.foot_velocity and not impulse:
-            residual = crocoddyl.ResidualModelFrameVelocity(state, foot_id, pin.Motion.Zero(), pin.LOCAL, nu)
-            costs.addCost("foot_velocity", crocoddyl.CostModelResidual(state, residual), w.foot_velocity)
         if com is not None and w.com:
             residual = crocoddyl.ResidualModelCoMPosition(state, np.asarray(com, dtype=float), nu)
             costs.addCost("com", crocoddyl.CostModelResidual(state, residual), w.com)
@@ -336,7 +333,7 @@ class _Phases:
         """Touchdown: an instantaneous impulse that stops the foot (no control, no time)."""
         impulses = crocoddyl.ImpulseModelMultiple(self.state)
         impulses.addImpulse("foot", crocoddyl.ImpulseModel3D(self.state, self.robot.foot_id))
-        costs = self._costs(w, 0, foot=foot, impulse=True)
+        costs = self._costs(w, 0, foot=foot)
         model = crocoddyl.ActionModelImpulseFwdDynamics(self.state, impulses, costs)
         model.JMinvJt_damping = 1e-12
         model.r_coeff = 0.0
@@ -366,7 +363,7 @@ def build_problem(robot: PinocchioMonopod, x0, plan: JumpPlan, weights: JumpWeig
     (landed_time/DT + 1, contact on the landing point, CoM reference at the landing CoM); the last
     landed knot is the terminal model.
     """
-    phases = _Phases(robot, x0, weights)
+    phases = _Phases(robot, x0)
     n_thrust, n_landed, n_up = int(round(thrust_time / DT)) + 1, int(round(landed_time / DT)) + 1, plan.flight_knots
     if n_up < 1:
         raise ValueError(f"target {plan.target.tolist()}: flight shorter than one knot")
@@ -401,8 +398,9 @@ class Solution(NamedTuple):
     converged: bool
     hit_cap: bool  # stopped at max_iterations without converging
     cost: float
-    build_time: float  # problem construction [s]
-    solve_time: float  # FDDP iterations [s]
+    build_time: float  # problem construction, wall clock [s]
+    solve_time: float  # FDDP iterations, wall clock [s]
+    cpu_time: float  # construction plus solve, CPU time of this process [s] (insensitive to other load)
 
     @property
     def elapsed(self) -> float:
@@ -426,21 +424,27 @@ class Solution(NamedTuple):
 
 def solve(target, robot: PinocchioMonopod | None = None, x0=None, cfg: SimConfig = SimConfig(),
           weights: JumpWeights = JumpWeights(), max_iterations: int = MAX_ITERATIONS,
-          thrust_time: float = THRUST_TIME, landed_time: float = LANDED_TIME) -> Solution:
-    """Builds and solves one target's problem with FDDP (warm start: x0 repeated, quasi-static u)."""
+          thrust_time: float = THRUST_TIME, landed_time: float = LANDED_TIME,
+          stop_threshold: float = STOP_THRESHOLD) -> Solution:
+    """Builds and solves one target's problem with FDDP (warm start: x0 repeated, quasi-static u).
+
+    ``stop_threshold`` is the solver's ``th_stop`` (its stopping criterion on the expected
+    improvement); a looser one ends the long tails of tiny improvements sooner.
+    """
     target = check_target(target)
     robot = robot or PinocchioMonopod()
     x0 = start_state(robot, cfg) if x0 is None else np.asarray(x0, dtype=float)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     plan = plan_jump(robot, x0, target, cfg)
     problem, layout = build_problem(robot, x0, plan, weights, thrust_time, landed_time)
     problem.nthreads = 1  # one process, one core
     solver = crocoddyl.SolverFDDP(problem)
+    solver.th_stop = stop_threshold
     built = time.perf_counter()
     xs_init = [x0] * (problem.T + 1)
     us_init = problem.quasiStatic([x0] * problem.T)
     converged = bool(solver.solve(xs_init, us_init, max_iterations, False, INITIAL_REGULARIZATION))
-    solved = time.perf_counter()
+    solved, cpu_solved = time.perf_counter(), time.process_time()
     timed = np.array([model.nu > 0 for model in problem.runningModels])
     us = np.zeros((problem.T, 3))
     for k, u in enumerate(solver.us):
@@ -450,7 +454,7 @@ def solve(target, robot: PinocchioMonopod | None = None, x0=None, cfg: SimConfig
         plan=plan, layout=layout, xs=np.array(solver.xs), us=us, timed=timed,
         iterations=int(solver.iter), converged=converged,
         hit_cap=(not converged) and int(solver.iter) >= max_iterations, cost=float(solver.cost),
-        build_time=built - start, solve_time=solved - built,
+        build_time=built - start, solve_time=solved - built, cpu_time=cpu_solved - cpu_start,
     )
 
 
@@ -522,6 +526,101 @@ def _com(model, data, root):
     return data.subtree_com[root].copy()
 
 
+class References(NamedTuple):
+    """What a replay needs of a solution, padded to a common length so solutions can be batched."""
+
+    q: np.ndarray  # (N, 6) state references per 1 ms step
+    v: np.ndarray  # (N, 6)
+    tau: np.ndarray  # (N, 3) optimised torques
+    lift_off_time: float
+    x0: np.ndarray  # (12,) the optimiser's start state
+    target: np.ndarray
+
+    @staticmethod
+    def of(solution: Solution) -> "References":
+        q, v, tau = solution.references()
+        return References(q, v, tau, solution.layout.lift_off_time, solution.xs[0].copy(), solution.plan.target)
+
+
+def replay_mjx(references, cfg: SimConfig = SimConfig(), params: SimParams = SimParams(),
+               start: str = "simulator") -> list[Replay]:
+    """The replay of ``replay_mujoco`` for many solutions at once, vmapped in MJX.
+
+    ``references`` is a sequence of ``References``; MJX runs with ``cfg``'s few-iteration
+    solver settings (``Monopod.mjx_model``), in float64 when ``cfg.float64`` (which needs
+    ``jax_enable_x64``). The loop stops when every replay has touched down or timed out.
+    """
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    if start not in REPLAY_STARTS:
+        raise ValueError(f"start must be one of {REPLAY_STARTS}, got {start!r}")
+    if cfg.float64 and not jax.config.jax_enable_x64:
+        raise ValueError("SimConfig(float64=True) needs jax.config.update('jax_enable_x64', True) first")
+    references = list(references)
+    if not references:
+        return []
+    monopod = load(cfg)
+    model = monopod.mjx_model()
+    length = max(len(r.tau) for r in references)
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], length - len(a), axis=0)])
+    q_ref = jnp.asarray(np.stack([pad(r.q[:, 3:]) for r in references]))
+    v_ref = jnp.asarray(np.stack([pad(r.v[:, 3:]) for r in references]))
+    tau_ff = jnp.asarray(np.stack([pad(r.tau) for r in references]))
+    lift_off = jnp.asarray([r.lift_off_time for r in references])
+    platform = jnp.asarray(np.stack([episode.platform_position(np, monopod.robot, r.target) for r in references]))
+    batch = len(references)
+    data = mjx.put_data(monopod.model, monopod.new_data())
+    data = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), data)
+    if start == "plan":
+        x0 = jnp.asarray(np.stack([r.x0 for r in references]))
+        data = data.replace(qpos=x0[:, :6], qvel=x0[:, 6:])
+    dtype = data.qpos.dtype
+    params = jax.tree.map(lambda x: jnp.asarray(x, dtype=dtype), params)
+    foot_site, root = monopod.model.site("foot").id, monopod.model.body("fake_link1").id
+    max_steps = int(round(cfg.timeout / DT))
+
+    def observe(d):
+        d = mjx.com_pos(model, mjx.kinematics(model, d))
+        return d.site_xpos[foot_site], d.subtree_com[root]
+
+    def control(d, k, q_r, v_r, u, lift, plat, apex, done, end):
+        foot, com = observe(d)
+        t = k * DT
+        touchdown = ~done & apex & (jnp.linalg.norm(d.qfrc_constraint[:3]) > params.touchdown_force)
+        apex_now = ~done & ~apex & (t > lift) & (foot[2] > params.apex_foot_z) & (d.qvel[2] < 0.0)
+        timeout = ~done & ~touchdown & (k >= max_steps)
+        finished = touchdown | timeout
+        end = jax.tree.map(lambda new, old: jnp.where(finished, new, old),
+                           (t, com, foot, touchdown), end)
+        i = jnp.minimum(k, length - 1)
+        tau, _ = controller.pd_torque(jnp, params, d.qpos[3:], d.qvel[3:], q_r[i], v_r[i], u[i], cfg.soft_limits)
+        mocap = jnp.where(apex_now, plat[None, :], d.mocap_pos)
+        return d.replace(ctrl=tau, mocap_pos=mocap), apex | apex_now, done | finished, end
+
+    control = jax.vmap(control, in_axes=(0, None, 0, 0, 0, 0, 0, 0, 0, 0))
+    step = jax.vmap(mjx.step, in_axes=(None, 0))
+
+    def not_finished(carry):
+        return ~jnp.all(carry[3])
+
+    def advance(carry):
+        d, k, apex, done, end = carry
+        d, apex, done, end = control(d, k, q_ref, v_ref, tau_ff, lift_off, platform, apex, done, end)
+        stepped = step(model, d)
+        d = jax.tree.map(lambda new, old: new.astype(old.dtype), stepped, d)
+        return d, k + 1, apex, done, end
+
+    false = jnp.zeros(batch, dtype=bool)
+    end = (jnp.zeros(batch, dtype=dtype), jnp.zeros((batch, 3), dtype=dtype), jnp.zeros((batch, 3), dtype=dtype), false)
+    run = jax.jit(lambda d, e: jax.lax.while_loop(not_finished, advance, (d, jnp.int32(0), false, false, e)))
+    _, _, apex, _, (t, com, foot, touchdown) = run(data, end)
+    apex, t, com, foot, touchdown = (np.asarray(a) for a in (apex, t, com, foot, touchdown))
+    return [Replay(bool(apex[b]), bool(touchdown[b]), float(t[b]), com[b].astype(float), foot[b].astype(float))
+            for b in range(batch)]
+
+
 def foot_rpe(foot, target):
     """The reference's FDDP error ||p_foot - L|| / ||L||, L = c_tg - (0, 0, 0.25) (§6).
 
@@ -538,15 +637,17 @@ def foot_rpe(foot, target):
 
 RESULT_FIELDS = (
     "index", "x", "y", "z", "iterations", "converged", "hit_cap", "build_time", "solve_time", "elapsed",
-    "cost", "planned_foot_x", "planned_foot_y", "planned_foot_z", "apex", "touchdown", "touchdown_time",
+    "cpu_time", "cost", "planned_foot_x", "planned_foot_y", "planned_foot_z", "apex", "touchdown", "touchdown_time",
     "com_x", "com_y", "com_z", "foot_x", "foot_y", "foot_z", "touchdown_gap", "rpe_com", "rpe_foot",
     "plan_start_touchdown", "plan_start_touchdown_gap", "plan_start_rpe_com", "plan_start_rpe_foot",
 )
 
 
 def evaluate(index: int, target, robot: PinocchioMonopod | None = None, x0=None,
-             cfg: SimConfig = SimConfig(), max_iterations: int = MAX_ITERATIONS) -> dict:
-    """Solves one target and replays it from both starts; returns one results row (``RESULT_FIELDS``).
+             cfg: SimConfig = SimConfig(), max_iterations: int = MAX_ITERATIONS,
+             stop_threshold: float = STOP_THRESHOLD, keep_references: bool = False):
+    """Solves one target and replays it from both starts; returns one results row (``RESULT_FIELDS``),
+    and with ``keep_references`` also the solution's ``References`` (for ``replay_mjx``).
 
     The main columns are the replay from the simulator's release state; ``plan_start_*`` those of
     the replay from the optimiser's x0. ``touchdown_gap`` is the distance between the replay's
@@ -556,11 +657,11 @@ def evaluate(index: int, target, robot: PinocchioMonopod | None = None, x0=None,
     """
     target = check_target(target)
     robot = robot or PinocchioMonopod()
-    solution = solve(target, robot, x0, cfg, max_iterations=max_iterations)
+    solution = solve(target, robot, x0, cfg, max_iterations=max_iterations, stop_threshold=stop_threshold)
     row = {"index": int(index), "x": target[0], "y": target[1], "z": target[2],
            "iterations": solution.iterations, "converged": solution.converged, "hit_cap": solution.hit_cap,
            "build_time": solution.build_time, "solve_time": solution.solve_time,
-           "elapsed": solution.elapsed, "cost": solution.cost}
+           "elapsed": solution.elapsed, "cpu_time": solution.cpu_time, "cost": solution.cost}
     nan3 = np.full(3, math.nan)
     planned = solution.planned_touchdown(robot)[0] if solution.finite else nan3
     outcomes = {}
@@ -583,6 +684,8 @@ def evaluate(index: int, target, robot: PinocchioMonopod | None = None, x0=None,
         "plan_start_touchdown": plan_replay.touchdown, "plan_start_touchdown_gap": plan_gap,
         "plan_start_rpe_com": plan_rpe_c, "plan_start_rpe_foot": plan_rpe_f,
     })
+    if keep_references:
+        return row, (References.of(solution) if solution.finite else None)
     return row
 
 
