@@ -73,6 +73,13 @@ def test_replay_lands_near_the_optimisers_touchdown(robot, jump):
     assert 0.3 < from_release.time < 1.0
 
 
+def test_mjx_replay_lands_where_mujoco_c_does(jump):
+    mujoco_c = fddp.replay_mujoco(jump)
+    (mjx_replay,) = fddp.replay_mjx([fddp.References.of(jump)])
+    assert mjx_replay.touchdown and abs(mjx_replay.time - mujoco_c.time) <= 0.002
+    assert np.linalg.norm(mjx_replay.foot - mujoco_c.foot) < 0.01
+
+
 def test_foot_rpe_is_the_references_metric():
     target = np.array([0.3, 0.0, 0.35])
     jump = target - [0.0, 0.0, 0.25]
