@@ -180,18 +180,56 @@ def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, 
 
     def body(_, carry):
         q, done = carry
-        e = p - foot_position(xp, geo, q)
-        jac = foot_jacobian(xp, geo, q)
-        grad = jac.T @ e
-        done = done | (xp.sqrt(xp.sum(grad**2)) < tolerance)
-        step = solve3(xp, jac.T @ jac + damping * xp.eye(3, dtype=q.dtype), grad)
-        finite = xp.all(xp.isfinite(step))
-        return xp.where(done | ~finite, q, q + step), done | ~finite
+        foot, jac = _foot_and_jacobian_scalar(xp, geo, q)
+        e = [p[i] - foot[i] for i in range(3)]
+        grad = [sum(jac[i][j] * e[i] for i in range(3)) for j in range(3)]  # J^T e
+        done = done | (xp.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2) < tolerance)
+        jtj = [[sum(jac[k][i] * jac[k][j] for k in range(3)) + (damping if i == j else 0.0) for j in range(3)]
+               for i in range(3)]
+        step = _solve3_scalar(xp, jtj, grad)
+        finite = xp.isfinite(step[0]) & xp.isfinite(step[1]) & xp.isfinite(step[2])
+        keep = done | ~finite
+        return xp.stack([xp.where(keep, q[i], q[i] + step[i]) for i in range(3)]), keep
 
     q, done = _fori_loop(xp, iterations, body, (xp.asarray(q_init, dtype=p.dtype), xp.zeros((), dtype=bool)))
     e = p - foot_position(xp, geo, q)
     converged = done | (xp.sqrt(xp.sum((foot_jacobian(xp, geo, q).T @ e) ** 2)) < tolerance)
     return IKResult(q, ~converged)
+
+
+def _foot_and_jacobian_scalar(xp, geo: LegGeometry, q):
+    """Foot position and its 3x3 Jacobian as nested lists of element-wise expressions.
+
+    The same quantities as ``foot_position`` and ``foot_jacobian``, written without matrix
+    products so that XLA fuses a whole IK iteration into one kernel (the numeric IK runs 200
+    of them per 1 ms step). p = Rx(haa) v, v = hfe + Ry(hfe) kfe + Ry(hfe + kfe) foot.
+    """
+    a, b, c = geo.hfe_offset, geo.kfe_offset, geo.foot_offset
+    s0, c0 = xp.sin(q[0]), xp.cos(q[0])
+    s1, c1 = xp.sin(q[1]), xp.cos(q[1])
+    s12, c12 = xp.sin(q[1] + q[2]), xp.cos(q[1] + q[2])
+    ry = lambda cs, sn, w: (cs * w[0] + sn * w[2], w[1], -sn * w[0] + cs * w[2])
+    dry = lambda cs, sn, w: (-sn * w[0] + cs * w[2], 0.0, -cs * w[0] - sn * w[2])
+    k, f = ry(c1, s1, b), ry(c12, s12, c)
+    v = [a[i] + k[i] + f[i] for i in range(3)]
+    rx = lambda w: (w[0], c0 * w[1] - s0 * w[2], s0 * w[1] + c0 * w[2])
+    foot = rx(v)
+    dk, df = dry(c1, s1, b), dry(c12, s12, c)
+    d_hfe = rx([dk[i] + df[i] for i in range(3)])
+    d_kfe = rx(df)
+    d_haa = (0.0 * foot[0], -foot[2], foot[1])  # x axis cross p
+    jac = [[d_haa[i], d_hfe[i], d_kfe[i]] for i in range(3)]
+    return foot, jac
+
+
+def _solve3_scalar(xp, a, b):
+    """Cramer's rule on a 3x3 system given as nested lists (element-wise, fusible)."""
+    def det(m):
+        return (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+    d = det(a)
+    cols = [[[b[i] if j == col else a[i][j] for j in range(3)] for i in range(3)] for col in range(3)]
+    return [det(m) / d for m in cols]
 
 
 def _fori_loop(xp, n, body, carry):
@@ -204,7 +242,7 @@ def _fori_loop(xp, n, body, carry):
         return carry
     import jax
 
-    return jax.lax.fori_loop(0, n, body, carry, unroll=10)  # fused bodies: fewer GPU kernel launches
+    return jax.lax.fori_loop(0, n, body, carry, unroll=20)  # fused bodies: fewer GPU kernel launches
 
 
 def solve3(xp, a, b):

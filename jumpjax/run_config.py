@@ -33,7 +33,7 @@ class TrainConfig:
     target_repeat: int = 6  # consecutive episodes per target (reference tg_rep = 5 -> 6)
     buffer_capacity: int = 1_000_000
     chunk_episodes: int = 1000  # episodes per chunk: the host sees the state (logs, eval) only then
-    eval_every: int = 5000  # episodes between evaluations on the 726-target grid
+    eval_every: int = 25_000  # episodes between evaluations on the 726-target grid (and at every milestone)
     checkpoint_episodes: tuple[int, ...] = MILESTONES  # kept checkpoints (first chunk at or after)
     checkpoint_every: int = 10_000  # also a rolling 'latest' checkpoint for --resume
     normalize_obs: bool = False  # affine map of (c0, c_tg) onto roughly [-1, 1]

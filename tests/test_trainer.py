@@ -170,7 +170,7 @@ def test_sharded_seeds_equal_the_single_device_run(tmp_path):
     (["--set", "lr=1e-4"], "section.field=value"),
     (["--sweep", "td3.hidden=64,128"], "static"),
     (["--preset", "huge"], "unknown preset"),
-    (["--set", "train.batch_jumps=7"], "multiple of train.batch_jumps"),
+    (["--set", "train.pool_steps=0"], "train.pool_steps must be a positive int"),
 ])
 def test_cli_rejects_bad_overrides(tmp_path, capsys, argv, message):
     assert train_cli.main(argv + ["--run-dir", str(tmp_path / "x")]) == 2
