@@ -103,9 +103,16 @@ def start(xp, robot: Robot, action, target, qpos, qvel):
 
 
 def _solve_ik(xp, robot: Robot, p):
+    """The configured IK. The numeric one is flagged (``clipped``) wherever it does not end on the
+    closed-form knee-backward solution: unconverged, or converged after wandering onto another
+    branch. There the 200 DLS steps are chaotic in round-off, so such jumps are not reproducible
+    jump by jump across engines or compilations (nor, presumably, against Gazebo)."""
+    closed = kinematics.inverse_kinematics(xp, robot.geometry, p)
     if robot.cfg.ik == "numeric":
-        return kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype))
-    return kinematics.inverse_kinematics(xp, robot.geometry, p)
+        ik = kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype))
+        off_branch = xp.max(xp.abs(ik.q - closed.q)) > 1e-4
+        return kinematics.IKResult(ik.q, ik.clipped | off_branch | closed.clipped)
+    return closed
 
 
 def thrust_reference(xp, robot: Robot, plan, t):

@@ -78,8 +78,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
               "train.eval_every": 4000, "train.checkpoint_episodes": (4000, 8000, 12_000),
               "sim.ik": "closed_form", **FAST_SIM},
-    # CI-sized smoke run
-    "tiny": {"train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
+    # CI-sized smoke run (the closed-form IK: the tests of the training machinery need no numeric IK)
+    "tiny": {"sim.ik": "closed_form", "train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
              "train.random_episodes": 48, "train.eval_every": 48, "train.checkpoint_episodes": (48, 96),
              "train.checkpoint_every": 48, "train.buffer_capacity": 1000, "train.eval_targets": "random:24:0", "td3.hidden": 16, "td3.batch_size": 16},
 }

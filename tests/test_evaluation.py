@@ -66,12 +66,13 @@ def test_plan_is_the_episodes_reference(run):
     pos, vel = planner.bezier(np, plan, out["t"][-1])
     np.testing.assert_allclose(out["com"][-1], pos)
     np.testing.assert_allclose(out["com_velocity"][-1], vel)
-    # the joint reference puts the foot at the origin under the CoM reference (the reference's IK)
+    # the joint reference puts the foot at the origin under the CoM reference (the reference's IK,
+    # which stops at |J^T e| < 1e-6: a residual of some micrometres)
     geo = model.load(run.cfg.sim).geometry
     reached = ~out["ik_clipped"]
     assert reached.sum() > len(reached) // 2
     foot = np.array([kinematics.foot_position(np, geo, q) for q in out["q"][reached]])
-    np.testing.assert_allclose(foot, -out["com"][reached], atol=1e-9)
+    np.testing.assert_allclose(foot, -out["com"][reached], atol=2e-5)
 
 
 def test_eval_writes_csv_json_markdown_for_both_engines(run, tmp_path):

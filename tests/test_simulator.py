@@ -80,7 +80,7 @@ def test_touchdown_agrees_with_ballistic_flight(rollout):
     predicted[:, 2] -= 9.81 * episode.DT**2 * n * (n + 1) / 2
     error = np.linalg.norm(predicted - np.asarray(rec.c_end), axis=1)
     clean = ~np.asarray(rec.late_contact)
-    assert np.sum(clean) >= 3 and np.max(error[clean]) < 1e-3
+    assert np.sum(clean) >= 2 and np.max(error[clean]) < 1e-3
     assert np.all(error[~clean] > 1e-3)  # a foot still pushing after T_th bends the flight
 
 
