@@ -110,7 +110,7 @@ def _solve_ik(xp, robot: Robot, p):
     closed = kinematics.inverse_kinematics(xp, robot.geometry, p)
     if robot.cfg.ik == "numeric":
         ik = kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype))
-        off_branch = xp.max(xp.abs(ik.q - closed.q)) > 1e-4
+        off_branch = xp.max(xp.abs(ik.q - closed.q)) > 1e-2  # another branch, not the 1e-6 stopping residual
         return kinematics.IKResult(ik.q, ik.clipped | off_branch | closed.clipped)
     return closed
 
