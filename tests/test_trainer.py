@@ -144,10 +144,15 @@ def test_sweep_equals_separate_runs(tmp_path):
     for i, lr in enumerate(["1e-4", "1e-3"]):
         single, _ = _run(tmp_path, f"single{i}", overrides=["train.episodes=96", f"td3.lr={lr}"])
         # a jump whose foot hops amplifies the round-off between the vmapped and the single
-        # compilation (seen: 2 of 144 jumps, <= 3 mm): nearly every element must agree
-        for a, b in zip(_params(single.state), _params(swept.state)):
+        # compilation (seen: 2 of 144 jumps, <= 3 mm): nearly every learned and stored number must
+        # agree, and the episode schedule exactly; the jumps still in flight are not compared
+        learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
+        for a, b in zip(learned(single), learned(swept)):
             close = np.isclose(np.asarray(a[0], float), np.asarray(b[i], float), rtol=1e-5, atol=1e-6)
             assert close.mean() >= 0.95, (close.mean(), a.shape)
+        for name in ("episodes", "started"):
+            assert int(getattr(single.state, name)[0]) == int(getattr(swept.state, name)[i])
+        np.testing.assert_array_equal(single.state.slots.index[0], swept.state.slots.index[i])
     actor = lambda e, i: np.asarray(jax.tree.leaves(e.state.agent.actor_params)[0][i])
     assert not np.allclose(actor(swept, 0), actor(swept, 1))
 
