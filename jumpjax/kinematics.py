@@ -245,15 +245,6 @@ def _fori_loop(xp, n, body, carry):
     return jax.lax.fori_loop(0, n, body, carry, unroll=20)  # fused bodies: fewer GPU kernel launches
 
 
-def solve3(xp, a, b):
-    """x = a^-1 b for a 3x3 system by Cramer's rule: element-wise, so XLA fuses it (no LU call)."""
-    def det(m0, m1, m2):
-        return xp.sum(m0 * _cross(xp, m1, m2))
-    cols = [a[:, 0], a[:, 1], a[:, 2]]
-    d = det(*cols)
-    return xp.stack([det(b, cols[1], cols[2]), det(cols[0], b, cols[2]), det(cols[0], cols[1], b)]) / d
-
-
 def damped_pinv_apply(xp, jac, v, damping=1e-6):
     """J^T (J J^T + damping I)^-1 v: the pseudo-inverse, finite at the straight-leg singularity."""
     jjt = jac @ jac.T + damping * xp.eye(3, dtype=jac.dtype)
