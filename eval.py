@@ -69,6 +69,7 @@ def main(argv=None):
     print(f"XLA compilation cache: {cache or 'off'}")
 
     from jumpjax import evaluation, model, render
+    from jumpjax.config import ACCURATE_SOLVER
     from jumpjax.experiment import Experiment
     from jumpjax.policy import Policy
     from jumpjax.run_config import apply_overrides
@@ -91,7 +92,7 @@ def main(argv=None):
         budget = _budget(args.oracle_budget) if args.oracle else None
         sim_changes = [f"sim.{item}" for item in args.sim]
         if args.accurate:
-            sim_changes = ["sim.float64=true", "sim.solver_iterations=4", "sim.ls_iterations=4"] + sim_changes
+            sim_changes = [f"sim.{name}={value}" for name, value in ACCURATE_SOLVER.items()] + sim_changes
         eval_cfg = apply_overrides(experiment.cfg, sim_changes)
         if args.video < 0:
             raise ValueError("--video N needs N >= 0")

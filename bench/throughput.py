@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
 
 from jumpjax import SimConfig, SimParams, Simulator, mujoco_c, pool  # noqa: E402
+from jumpjax.config import FAST_SOLVER  # noqa: E402
 from jumpjax.model import load  # noqa: E402
 from jumpjax.targets import sample_training_targets  # noqa: E402
 
@@ -99,9 +100,9 @@ def bench_c(n_jumps):
 MODES = {  # name: SimConfig overrides
     "accurate": {},  # float64, Newton 4/4, the reference's numeric IK: evaluation and parity
     "accurate-closed": {"ik": "closed_form"},
-    "fast": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},
-    "fast2": {"float64": False, "solver_iterations": 2, "ls_iterations": 2},
-    "fast-closed": {"float64": False, "solver_iterations": 1, "ls_iterations": 1, "ik": "closed_form"},
+    "fast": FAST_SOLVER,  # float32, Newton 3, line search 1: the training mode
+    "fast-closed": {**FAST_SOLVER, "ik": "closed_form"},
+    "newton1": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},  # too coarse (BENCHMARKS.md)
 }
 
 

@@ -20,6 +20,13 @@ C0_REFERENCE = (-0.01303, 0.00229, 0.25252)  # the reference's hard-coded initia
 PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 10 cm)
 
 
+# Solver settings, named once. ACCURATE: evaluation and the MJX-vs-MuJoCo C parity. FAST: the
+# cheapest training setting whose physics matches ACCURATE on the authors' 100k actions
+# (BENCHMARKS.md, "Fast-mode solver settings"): float32 is harmless, one Newton iteration is not
+# (median landing gap to Gazebo 5.0 cm against 2.7, 128 feasible against 184 on every 2nd target).
+ACCURATE_SOLVER = dict(float64=True, solver_iterations=4, ls_iterations=4)
+FAST_SOLVER = dict(float64=False, solver_iterations=3, ls_iterations=1)
+
 CHOICES = dict(ik=("numeric", "closed_form"), friction_cone=("elliptic", "pyramidal"),
                platform_anchor=("centre", "top"), start=("reference", "touching"),
                liftoff_velocity=("base", "com"))
@@ -68,7 +75,11 @@ class SimConfig:
     def accurate(self) -> "SimConfig":
         """The same robot with the accurate solver settings (float64, Newton 4/4): evaluation and
         the MJX-vs-MuJoCo C parity use these, whatever a fast training mode trains with."""
-        return dataclasses.replace(self, float64=True, solver_iterations=4, ls_iterations=4)
+        return dataclasses.replace(self, **ACCURATE_SOLVER)
+
+    def fast(self) -> "SimConfig":
+        """The same robot with the fast training settings (float32, Newton 3, line search 1)."""
+        return dataclasses.replace(self, **FAST_SOLVER)
 
     @property
     def max_steps(self) -> int:

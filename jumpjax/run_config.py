@@ -15,7 +15,7 @@ import itertools
 import json
 from typing import Any
 
-from jumpjax.config import SimConfig, SimParams
+from jumpjax.config import FAST_SOLVER, SimConfig, SimParams
 from jumpjax.td3 import TD3Config, TD3Hparams
 
 MILESTONES = (12_000, 25_000, 50_000, 75_000, 100_000)  # the paper's tested checkpoints
@@ -67,12 +67,12 @@ class RunConfig:
     sim_params: SimParams = SimParams()
 
 
-FAST_SIM = {"sim.float64": False, "sim.solver_iterations": 1, "sim.ls_iterations": 1}
+FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the reference settings, 100k episodes (batch size per backend: BACKEND_DEFAULTS)
     "paper": {},
-    # the reference settings, trained in the fast simulator mode (float32, one Newton iteration)
+    # the reference settings, trained in the fast simulator mode (float32, Newton 3, line search 1)
     "fast": FAST_SIM,
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK)
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
