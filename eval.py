@@ -63,17 +63,18 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     from tqdm.auto import tqdm
-    from jumpjax import xla_cache
+    from jumpjax.runs import xla_cache
 
     cache = xla_cache.enable(args.cache_dir)
     print(f"XLA compilation cache: {cache or 'off'}")
 
-    from jumpjax import evaluation, model, render
-    from jumpjax.config import ACCURATE_SOLVER
-    from jumpjax.experiment import Experiment
-    from jumpjax.policy import Policy
-    from jumpjax.run_config import apply_overrides
-    from jumpjax.targets import load_targets
+    from jumpjax.evaluation import evaluate, render
+    from jumpjax.jump import model
+    from jumpjax.jump.config import ACCURATE_SOLVER
+    from jumpjax.grl.experiment import Experiment
+    from jumpjax.evaluation.policy import Policy
+    from jumpjax.runs.run_config import apply_overrides
+    from jumpjax.task.targets import load_targets
 
     try:
         if not os.path.isdir(args.run_dir):
@@ -101,7 +102,7 @@ def main(argv=None):
         return 2
 
     out = args.out or os.path.join(args.run_dir, "eval")
-    engines = evaluation.ENGINES if args.engine == "both" else (args.engine,)
+    engines = evaluate.ENGINES if args.engine == "both" else (args.engine,)
     results = []
     bar = tqdm(total=len(steps) * len(agents) * len(engines), unit="eval", dynamic_ncols=True,
                disable=args.no_progress or len(steps) * len(agents) * len(engines) == 1)
@@ -111,11 +112,11 @@ def main(argv=None):
             policy = Policy.from_state(experiment, state, agent)
             policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
             for engine in engines:
-                result = evaluation.evaluate_policy(policy, targets, engine, workers=args.workers)
-                evaluation.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}_{engine}.csv"))
+                result = evaluate.evaluate_policy(policy, targets, engine, workers=args.workers)
+                evaluate.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}_{engine}.csv"))
                 results.append(result)
                 s = result["summary"]
-                bar.write(f"{step} episodes, agent {agent}, {evaluation.ENGINE_NAMES[engine]}: "
+                bar.write(f"{step} episodes, agent {agent}, {evaluate.ENGINE_NAMES[engine]}: "
                           f"front {s['front_mean_rpe']:.1f} %, back {s['back_mean_rpe']:.1f} %, "
                           f"RPE <= 10 %: {s['n_feasible']}/{len(targets)} ({result['seconds']:.1f} s)")
                 bar.update()
@@ -124,17 +125,17 @@ def main(argv=None):
     if budget:
         oracle_policy = Policy.from_state(experiment, state, agents[0])
         print(f"oracle: CEM {budget[0]} x {budget[1]} episodes per target on {len(targets)} targets")
-        oracle_result = evaluation.run_oracle(oracle_policy, targets, *budget)
+        oracle_result = evaluate.run_oracle(oracle_policy, targets, *budget)
         s = oracle_result["summary"]
         print(f"oracle: front {s['front_mean_rpe']:.1f} %, back {s['back_mean_rpe']:.1f} %, "
               f"RPE <= 10 %: {s['n_feasible']}/{len(targets)} ({oracle_result['seconds']:.1f} s "
               f"after a compile of {oracle_result['compile_s']:.0f} s)")
-    report = evaluation.build_report(args.run_dir, args.targets, results, oracle_result)
-    written = [evaluation.write_json(report, os.path.join(out, "summary.json")),
-               evaluation.write_markdown(report, os.path.join(out, "report.md"))]
+    report = evaluate.build_report(args.run_dir, args.targets, results, oracle_result)
+    written = [evaluate.write_json(report, os.path.join(out, "summary.json")),
+               evaluate.write_markdown(report, os.path.join(out, "report.md"))]
     if args.all:
-        written += evaluation.write_learning_curves(results, os.path.basename(os.path.normpath(args.run_dir)), out)
-    written += evaluation.write_feasibility_maps(results, out)
+        written += evaluate.write_learning_curves(results, os.path.basename(os.path.normpath(args.run_dir)), out)
+    written += evaluate.write_feasibility_maps(results, out)
     print("\n".join(["wrote:"] + [f"  {p}" for p in written]))
     if args.video:
         last = results[-1]

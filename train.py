@@ -52,9 +52,9 @@ def main(argv=None):
 
     if not (_saved_float32(args.resume) if args.resume else args.float32):
         jax.config.update("jax_enable_x64", True)
-    from jumpjax.experiment import Experiment
-    from jumpjax.run_config import make_config, sweep_grid
-    from jumpjax import xla_cache
+    from jumpjax.grl.experiment import Experiment
+    from jumpjax.runs.run_config import make_config, sweep_grid
+    from jumpjax.runs import xla_cache
 
     cache = xla_cache.enable(args.cache_dir)
     print(f"XLA compilation cache: {cache or 'off'}")

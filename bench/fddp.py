@@ -34,7 +34,7 @@ PAPER_QUOTED = {"front_mean_rpe": 16.0, "back_mean_rpe": 51.7, "n_feasible": 165
 def select_targets(spec, every=1, cfg=None):
     """(indices into the spec's target list, targets), every ``every``-th one; ValueError if malformed."""
     from jumpjax.baselines import fddp
-    from jumpjax.targets import load_targets
+    from jumpjax.task.targets import load_targets
 
     if every < 1:
         raise ValueError(f"--every must be a positive integer, got {every}")
@@ -42,7 +42,7 @@ def select_targets(spec, every=1, cfg=None):
     if targets.ndim != 2 or targets.shape[1] != 3:
         raise ValueError(f"targets {spec!r}: expected (N, 3) x, y, z rows, got shape {targets.shape}")
     indices = np.arange(0, len(targets), every)
-    from jumpjax.config import SimConfig
+    from jumpjax.jump.config import SimConfig
 
     cfg = cfg or SimConfig()
     robot = fddp.PinocchioMonopod()
@@ -142,7 +142,7 @@ def replay_all_in_mjx(out, rows, targets, cfg, chunk=64):
     import jax
 
     jax.config.update("jax_enable_x64", cfg.float64)
-    from jumpjax import metrics
+    from jumpjax.task import metrics
     from jumpjax.baselines import fddp
 
     saved = [(k, out / "references" / f"{int(row['index'])}.npz") for k, row in enumerate(rows)]
@@ -210,7 +210,7 @@ def provenance(cfg):
 
     import mujoco
 
-    from jumpjax.model import load
+    from jumpjax.jump.model import load
 
     root = Path(__file__).resolve().parents[1]
 
@@ -239,9 +239,9 @@ def log_session(out, wall_clock, args):
 
 def summarize(rows, targets, indices, spec, wall_clock, workers, max_iterations):
     """Our summary beside the authors' (recomputed on the same grid targets when available)."""
-    from jumpjax import metrics
-    from jumpjax.paper_results import load_fddp, paper_results_dir
-    from jumpjax.targets import back_mask, front_mask
+    from jumpjax.task import metrics
+    from jumpjax.evaluation.paper_results import load_fddp, paper_results_dir
+    from jumpjax.task.targets import back_mask, front_mask
 
     column = lambda name: np.array([row[name] for row in rows])
     front, back = front_mask(targets), back_mask(targets)
@@ -377,7 +377,7 @@ def sim_config(assignments):
     import ast
     import dataclasses
 
-    from jumpjax.config import SimConfig
+    from jumpjax.jump.config import SimConfig
 
     fields = {f.name for f in dataclasses.fields(SimConfig)}
     changes = {}

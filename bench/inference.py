@@ -43,9 +43,9 @@ def main():
     jax.config.update("jax_enable_x64", True)  # as eval.py: targets in float64, the actor in float32
     import jax.numpy as jnp
 
-    from jumpjax.policy import Policy
-    from jumpjax.run_config import make_config
-    from jumpjax.targets import test_grid
+    from jumpjax.evaluation.policy import Policy
+    from jumpjax.runs.run_config import make_config
+    from jumpjax.task.targets import test_grid
 
     policy = Policy.load(args.run_dir) if args.run_dir else Policy.untrained(make_config("paper"))
     grid = test_grid()

@@ -19,8 +19,10 @@ jax.config.update("jax_enable_x64", True)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jumpjax import SimConfig, SimParams, Simulator, metrics, oracle  # noqa: E402
-from jumpjax.targets import test_grid  # noqa: E402
+from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
+from jumpjax.evaluation import oracle
+from jumpjax.task import metrics
+from jumpjax.task.targets import test_grid  # noqa: E402
 
 
 def main():

@@ -10,7 +10,7 @@ import csv
 import glob
 import os
 
-from jumpjax import figures
+from jumpjax.evaluation import figures
 
 RUNS = {
     "H100, batch 5000": ["results/h100_paper_b5000/metrics.csv"],

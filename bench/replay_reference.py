@@ -23,8 +23,8 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from jumpjax import reference_replay  # noqa: E402
-from jumpjax.run_config import apply_overrides, RunConfig  # noqa: E402
+from jumpjax.evaluation import reference_replay  # noqa: E402
+from jumpjax.runs.run_config import apply_overrides, RunConfig  # noqa: E402
 
 
 def main(argv=None):

@@ -25,10 +25,11 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from jax.sharding import Mesh, NamedSharding, PartitionSpec  # noqa: E402
 
-from jumpjax import SimConfig, SimParams, Simulator, mujoco_c, pool  # noqa: E402
-from jumpjax.config import FAST_SOLVER  # noqa: E402
-from jumpjax.model import load  # noqa: E402
-from jumpjax.targets import sample_training_targets  # noqa: E402
+from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
+from jumpjax.jump import mujoco_c, pool
+from jumpjax.jump.config import FAST_SOLVER  # noqa: E402
+from jumpjax.jump.model import load  # noqa: E402
+from jumpjax.task.targets import sample_training_targets  # noqa: E402
 
 
 def inputs(batch, seed=0):

@@ -8,8 +8,8 @@ import io
 with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx  # noqa: F401
 
-from jumpjax.config import SimConfig, SimParams
-from jumpjax.simulator import Rollout, Simulator
+from jumpjax.jump.config import SimConfig, SimParams
+from jumpjax.jump.simulator import Rollout, Simulator
 
 __version__ = "0.1.0"
 __all__ = ["SimConfig", "SimParams", "Simulator", "Rollout", "__version__"]

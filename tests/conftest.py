@@ -11,7 +11,7 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="jumpjax-xla-"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
-from jumpjax import paper_results  # noqa: E402
+from jumpjax.evaluation import paper_results  # noqa: E402
 
 # on a clean clone (CI) the shared reference folder is absent: use the copy kept under tests/
 if not paper_results.paper_results_dir().is_dir():
@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
-from jumpjax import planner, reward  # noqa: E402
+from jumpjax.jump import planner, reward  # noqa: E402
 
 
 @pytest.fixture(scope="session")

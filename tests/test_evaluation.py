@@ -11,11 +11,16 @@ import numpy as np
 import pytest
 
 import eval as eval_cli
-from jumpjax import evaluation, kinematics, metrics, model, paper_results, planner, td3, trainer
-from jumpjax.experiment import Experiment
-from jumpjax.policy import Policy
-from jumpjax.run_config import make_config
-from jumpjax.targets import load_targets
+from jumpjax.agents import td3
+from jumpjax.evaluation import evaluate, paper_results
+from jumpjax.task import metrics
+from jumpjax.grl import trainer
+from jumpjax.jump import model, planner
+from jumpjax.robot import kinematics
+from jumpjax.grl.experiment import Experiment
+from jumpjax.evaluation.policy import Policy
+from jumpjax.runs.run_config import make_config
+from jumpjax.task.targets import load_targets
 
 TARGETS = "random:6:0"  # one small batch shape, compiled once for every MJX evaluation here
 
@@ -101,7 +106,7 @@ def test_eval_writes_csv_json_markdown_for_both_engines(run, tmp_path):
     assert len(summary["engines"]) == 1
     report = (out / "report.md").read_text()
     assert "MJX and MuJoCo C: checkpoint 96" in report
-    if evaluation.paper_checkpoints():
+    if evaluate.paper_checkpoints():
         assert summary["evaluations"][0]["paper_episodes"] == 12_000
         assert "| 96 / 12000 | 0 | MJX |" in report
 
@@ -135,30 +140,30 @@ def test_summaries_and_oracle_gap_on_a_synthetic_result(tmp_path):
     c0 = np.asarray(make_config("tiny").sim.c0)
     c_end = grid + policy_rpe[:, None] * np.linalg.norm(grid - c0, axis=1, keepdims=True) * np.array([0.0, 0.0, 1.0])
     physical = planner.action_to_physical(np, np.zeros((3, 5)))
-    summary = evaluation.summarize_jumps(grid, c_end, physical, np.array([0.0, 10.0, 20.0]), c0)
+    summary = evaluate.summarize_jumps(grid, c_end, physical, np.array([0.0, 10.0, 20.0]), c0)
     assert (summary["n_zero_reward"], summary["reward_mean"]) == (1, 10.0)
     assert summary["t_th_median"] == pytest.approx(0.6) and summary["front_mean_rpe"] == pytest.approx(27.5)
     per_target = dict(target=grid, rpe=metrics.rpe(c_end, grid, c0))
     result = dict(step=96, agent=0, engine="mjx", seconds=1.0, per_target=per_target, summary=summary)
     oracle_result = dict(summary=metrics.summarize(oracle_rpe, grid), seconds=2.0, compile_s=1.0, device="cpu", budget=16)
-    report = evaluation.build_report("run", "file", [result], oracle_result)
+    report = evaluate.build_report("run", "file", [result], oracle_result)
     gap = report["oracle"]["gaps"][0]
     assert gap["front_mean_rpe"] == pytest.approx(100 * (0.5 + 0.05) / 2 - 100 * (0.12 + 0.04) / 2)
     assert gap["back_mean_rpe"] == pytest.approx(100 * (0.2 + 0.05) / 2 - 100 * (0.08 + 0.04) / 2)
     assert gap["n_feasible"] == 1 - 2
-    text = evaluation.write_markdown(report, tmp_path / "report.md").read_text()
+    text = evaluate.write_markdown(report, tmp_path / "report.md").read_text()
     assert "Policy minus oracle" in text and "| 96 | 0 | MJX | +" in text
 
 
 def test_paper_summary_recomputes_the_published_numbers():
-    if not evaluation.paper_checkpoints():
+    if not evaluate.paper_checkpoints():
         pytest.skip(f"paper results not found in {paper_results.paper_results_dir()}")
-    assert evaluation.paper_checkpoints() == [12_000, 25_000, 50_000, 75_000, 100_000]
-    s = evaluation.paper_summary(100_000)
+    assert evaluate.paper_checkpoints() == [12_000, 25_000, 50_000, 75_000, 100_000]
+    s = evaluate.paper_summary(100_000)
     assert s["front_mean_rpe"] == pytest.approx(16.99, abs=0.005)
     assert s["back_mean_rpe"] == pytest.approx(19.25, abs=0.005)
     assert (s["n_feasible"], s["n_zero_reward"], s["n_targets"]) == (316, 188, 726)
     assert s["reward_mean"] == pytest.approx(294, abs=0.5)
     assert s["t_th_median"] == pytest.approx(0.54, abs=0.005)
-    assert evaluation.nearest(96, evaluation.paper_checkpoints()) == 12_000
-    assert evaluation.nearest(40_000, evaluation.paper_checkpoints()) == 50_000
+    assert evaluate.nearest(96, evaluate.paper_checkpoints()) == 12_000
+    assert evaluate.nearest(40_000, evaluate.paper_checkpoints()) == 50_000

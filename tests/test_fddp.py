@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("crocoddyl", reason="the FDDP baseline needs the fddp extra: pip install -e '.[fddp]'")
 
 from jumpjax.baselines import fddp  # noqa: E402
-from jumpjax.model import MJCF_PATH, Q0, load  # noqa: E402
+from jumpjax.jump.model import MJCF_PATH, Q0, load  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,8 @@ and vertical jumps with random (non-aborting) actions:
 import numpy as np
 
 from conftest import diverse_targets, feasible_actions
-from jumpjax import SimParams, mujoco_c
+from jumpjax import SimParams
+from jumpjax.jump import mujoco_c
 
 N_PER_KIND = 8  # front, back, vertical: 24 jumps
 

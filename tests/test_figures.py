@@ -4,7 +4,8 @@ written as non-empty PNG and PDF from synthetic data, with and without the paper
 import numpy as np
 import pytest
 
-from jumpjax import figures, paper_results, targets
+from jumpjax.evaluation import figures, paper_results
+from jumpjax.task import targets
 
 HEIGHTS = targets.TEST_HEIGHTS
 

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from jumpjax import kinematics as kin
-from jumpjax.model import MJCF_PATH, Q0, load
+from jumpjax.robot import kinematics as kin
+from jumpjax.jump.model import MJCF_PATH, Q0, load
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jumpjax import metrics, paper_results, planner, targets
+from jumpjax.evaluation import paper_results
+from jumpjax.task import metrics, targets
+from jumpjax.jump import planner
 
 PAPER_DATA = Path(__file__).parent / "data" / "paper_results"
 

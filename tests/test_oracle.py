@@ -5,7 +5,8 @@ import jax
 import numpy as np
 import pytest
 
-from jumpjax import metrics, oracle, targets
+from jumpjax.evaluation import oracle
+from jumpjax.task import metrics, targets
 
 POPULATION, ITERATIONS, ELITES = 8, 3, 2
 

@@ -4,8 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jumpjax import planner, reward
-from jumpjax.config import C0_REFERENCE
+from jumpjax.jump import planner, reward
+from jumpjax.jump.config import C0_REFERENCE
 
 C0 = np.asarray(C0_REFERENCE)
 

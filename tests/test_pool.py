@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import diverse_targets, feasible_actions
-from jumpjax import SimParams, pool, replay
+from jumpjax import SimParams
+from jumpjax.agents import replay
+from jumpjax.jump import pool
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from jumpjax import SimConfig, SimParams, mujoco_c, reference_replay
-from jumpjax.model import load
-from jumpjax.run_config import make_config
+from jumpjax import SimConfig, SimParams
+from jumpjax.evaluation import reference_replay
+from jumpjax.jump import mujoco_c
+from jumpjax.jump.model import load
+from jumpjax.runs.run_config import make_config
 
 # reference-implementation.md, §2-§6 (values of the authors' code)
 WEIGHTS = [1000.0, 0.1, 10.0, 0.01, 1000.0, 30.0, 100.0, 100.0, 10.0]
@@ -43,7 +45,8 @@ def test_reference_constants_reach_a_paper_run():
 
 
 def test_robot_constants_of_the_model():
-    from jumpjax import controller, model, targets
+    from jumpjax.task import targets
+    from jumpjax.jump import controller, model
 
     monopod = load(SimConfig())
     m = monopod.model
@@ -261,7 +264,7 @@ def test_replay_of_the_authors_100k_jumps_lands_near_gazebo():
 def test_platform_centre_sits_where_the_reference_moves_its_model():
     """The reference moves the platform model to (x_tg, y_tg, z_tg - 0.25252); its SDF box is
     centred on that pose, so the top lies half a thickness (5 mm) higher."""
-    from jumpjax import episode
+    from jumpjax.jump import episode
 
     monopod = load(SimConfig())
     target = np.array([0.3, -0.2, 0.46])

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 from PIL import Image, ImageSequence
 
-from jumpjax import kinematics, SimConfig, SimParams, model, mujoco_c, render
+from jumpjax import SimConfig, SimParams
+from jumpjax.evaluation import render
+from jumpjax.jump import model, mujoco_c
+from jumpjax.robot import kinematics
 
 SHORT = SimConfig(timeout=0.4)  # at most 402 steps: a short episode
 TARGET = np.array([0.3, 0.1, 0.32])

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jumpjax import replay
+from jumpjax.agents import replay
 
 EXAMPLE = {"obs": jnp.zeros(2, jnp.float32), "reward": jnp.zeros((), jnp.float32), "flag": jnp.zeros((), jnp.int32)}
 

@@ -1,14 +1,13 @@
 """Physics invariants and API behaviour of the batched MJX jump."""
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
-from conftest import diverse_targets, feasible_actions
-from jumpjax import SimConfig, SimParams, Simulator, controller, episode, kinematics
-from jumpjax.model import Q0, load
+from jumpjax import SimConfig, SimParams, Simulator
+from jumpjax.jump import controller, episode
+from jumpjax.jump.model import Q0, load
 
 GOOD_JUMPS = np.array([  # (target, action) pairs found by CEM on the batched simulator (landing gap in mm)
     [0.30, 0.00, 0.30, 0.7898, 0.0515, 0.5233, -0.3584, -0.2423],  # 4.3
@@ -85,7 +84,7 @@ def test_touchdown_agrees_with_ballistic_flight(rollout):
 
 
 def kinematics_free_t_th(action):
-    from jumpjax import planner
+    from jumpjax.jump import planner
 
     return planner.action_to_physical(np, np.asarray(action))[0]
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jumpjax import targets
+from jumpjax.task import targets
 
 PAPER_DATA = Path(__file__).parent / "data" / "paper_results"
 

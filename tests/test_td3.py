@@ -10,7 +10,7 @@ import numpy as np
 import optax
 import pytest
 
-from jumpjax import td3
+from jumpjax.agents import td3
 
 HIDDEN = 4
 BATCH = 16

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 import train as train_cli
-from jumpjax import checkpoint, td3, trainer
-from jumpjax.experiment import Experiment
-from jumpjax.run_config import make_config, sweep_grid
+from jumpjax.agents import td3
+from jumpjax.grl import trainer
+from jumpjax.runs import checkpoint
+from jumpjax.grl.experiment import Experiment
+from jumpjax.runs.run_config import make_config, sweep_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -64,7 +66,7 @@ def test_pool_chunk_stops_at_exact_counts_and_holds_the_warm_up(tmp_path):
     """A chunk ends at exactly its episode count; no learned episode starts before the whole
     warm-up has been harvested; the buffer holds each harvested episode once."""
     cfg = make_config("tiny", ["train.random_episodes=30", "train.batch_jumps=16", "train.pool_steps=7"])
-    from jumpjax.simulator import Simulator
+    from jumpjax.jump.simulator import Simulator
 
     sim = Simulator(cfg.sim)
     hp = trainer.make_hparams(cfg)

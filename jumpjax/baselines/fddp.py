@@ -36,10 +36,10 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from jumpjax import controller, episode
-from jumpjax.config import SimConfig, SimParams
-from jumpjax.metrics import rpe as com_rpe
-from jumpjax.model import MJCF_PATH, load
+from jumpjax.jump import controller, episode
+from jumpjax.jump.config import SimConfig, SimParams
+from jumpjax.task.metrics import rpe as com_rpe
+from jumpjax.jump.model import MJCF_PATH, load
 
 DT = 0.001  # integration step of the optimal-control problem, equal to the simulator's [s]
 THRUST_TIME = 0.3  # fixed thrust duration (301 knots) [s]

@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from jumpjax import episode
-from jumpjax.config import SimConfig, SimParams
-from jumpjax.model import Monopod, load
+from jumpjax.jump import episode
+from jumpjax.jump.config import SimConfig, SimParams
+from jumpjax.jump.model import Monopod, load
 
 
 class Rollout(NamedTuple):

@@ -15,8 +15,8 @@ import itertools
 import json
 from typing import Any
 
-from jumpjax.config import FAST_SOLVER, SimConfig, SimParams
-from jumpjax.td3 import TD3Config, TD3Hparams
+from jumpjax.jump.config import FAST_SOLVER, SimConfig, SimParams
+from jumpjax.agents.td3 import TD3Config, TD3Hparams
 
 MILESTONES = (12_000, 25_000, 50_000, 75_000, 100_000)  # the paper's tested checkpoints
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jumpjax import config
+from jumpjax.jump import config
 
 C0_REFERENCE = np.array(config.C0_REFERENCE)
 """Initial CoM hard-coded in the reference agent's state; the RPE denominator."""

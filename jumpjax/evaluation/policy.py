@@ -16,8 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jumpjax import episode, model, planner, trainer
-from jumpjax.run_config import RunConfig
+from jumpjax.grl import trainer
+from jumpjax.jump import episode, model, planner
+from jumpjax.runs.run_config import RunConfig
 
 
 _act = jax.jit(trainer.greedy_actions, static_argnums=0)  # the trainer's deterministic action
@@ -58,7 +59,7 @@ class Policy:
     def load(run, step: int | None = None, agent: int = 0) -> "Policy":
         """Agent ``agent`` of a run directory (or loaded ``Experiment``) at checkpoint ``step``
         (default: the latest checkpoint common to all agents)."""
-        from jumpjax.experiment import Experiment
+        from jumpjax.grl.experiment import Experiment
 
         experiment = run if isinstance(run, Experiment) else Experiment.load(run)
         step = experiment.latest_checkpoint() if step is None else step

@@ -14,9 +14,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
-from jumpjax import paper_results
-from jumpjax.metrics import FEASIBLE_RPE
-from jumpjax.targets import TEST_RADII, TRAINING_R_MAX
+from jumpjax.evaluation import paper_results
+from jumpjax.task.metrics import FEASIBLE_RPE
+from jumpjax.task.targets import TEST_RADII, TRAINING_R_MAX
 
 # FDDP baseline over the 726 test targets (reference-implementation.md §8, recomputed from the
 # authors' test_optim.csv with the §6 masks; the paper gives 16.5 / 52 and 165).

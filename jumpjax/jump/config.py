@@ -13,8 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jumpjax.planner import ACTION_RANGES
-from jumpjax.reward import REFERENCE_WEIGHTS
+from jumpjax.jump.planner import ACTION_RANGES
+from jumpjax.jump.reward import REFERENCE_WEIGHTS
 
 C0_REFERENCE = (-0.01303, 0.00229, 0.25252)  # the reference's hard-coded initial CoM
 PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 10 cm)

@@ -15,8 +15,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jumpjax import controller, kinematics, planner, reward
-from jumpjax.config import SimConfig, SimParams
+from jumpjax.jump import controller, planner, reward
+from jumpjax.robot import kinematics
+from jumpjax.jump.config import SimConfig, SimParams
 
 DT = 0.001  # control and physics period [s]
 

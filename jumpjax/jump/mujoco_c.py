@@ -9,9 +9,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from jumpjax import episode
-from jumpjax.config import SimConfig, SimParams
-from jumpjax.model import load
+from jumpjax.jump import episode
+from jumpjax.jump.config import SimConfig, SimParams
+from jumpjax.jump.model import load
 
 
 def numpy_params(params: SimParams) -> SimParams:

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jumpjax.simulator import JumpState, Simulator
+from jumpjax.jump.simulator import JumpState, Simulator
 
 EMPTY = -1  # slot index of a slot that holds no jump
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jumpjax.metrics import rpe
+from jumpjax.task.metrics import rpe
 
 
 @functools.partial(jax.jit, static_argnames="population")

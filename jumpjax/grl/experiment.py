@@ -22,10 +22,12 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from jumpjax import __version__, checkpoint, trainer
-from jumpjax.run_config import RunConfig, apply_overrides, dumps, from_dict
-from jumpjax.simulator import Simulator
-from jumpjax.targets import load_targets
+from jumpjax import __version__
+from jumpjax.grl import trainer
+from jumpjax.runs import checkpoint
+from jumpjax.runs.run_config import RunConfig, apply_overrides, dumps, from_dict
+from jumpjax.jump.simulator import Simulator
+from jumpjax.task.targets import load_targets
 
 EVAL_FIELDS = ("eval_front_rpe", "eval_back_rpe", "eval_n_feasible", "eval_mean_rpe", "eval_median_rpe")
 

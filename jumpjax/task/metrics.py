@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jumpjax.planner import ACTION_RANGES
-from jumpjax.targets import C0_REFERENCE, back_mask, front_mask
+from jumpjax.jump.planner import ACTION_RANGES
+from jumpjax.task.targets import C0_REFERENCE, back_mask, front_mask
 
 R_UPPER = ACTION_RANGES[2][1]
 """Upper bound of the leg extension r at lift-off [m] (0.32 in the reference)."""

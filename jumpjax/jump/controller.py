@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jumpjax.kinematics import LegGeometry, com_offset_and_jacobian, foot_jacobian
+from jumpjax.robot.kinematics import LegGeometry, com_offset_and_jacobian, foot_jacobian
 
 # gazebo_ros_control enforces the URDF <safety_controller> tags (reference §2).
 SOFT_LIMITS = np.array([[-1.25, 2.43], [-1.45, 1.45], [-6.4577, 6.4577]])

@@ -17,11 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jumpjax import metrics, pool, replay, td3
-from jumpjax.config import SimParams
-from jumpjax.run_config import RunConfig
-from jumpjax.simulator import Simulator
-from jumpjax.targets import C0_REFERENCE, sample_training_targets, test_grid
+from jumpjax.agents import replay, td3
+from jumpjax.task import metrics
+from jumpjax.jump import pool
+from jumpjax.jump.config import SimParams
+from jumpjax.runs.run_config import RunConfig
+from jumpjax.jump.simulator import Simulator
+from jumpjax.task.targets import C0_REFERENCE, sample_training_targets, test_grid
 
 # (c0, c_tg) -> roughly [-1, 1]: c0 is constant, the targets span the training cylinder
 OBS_CENTER = np.array([*C0_REFERENCE, 0.0, 0.0, 0.375], dtype=np.float32)

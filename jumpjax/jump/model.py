@@ -10,21 +10,17 @@ from __future__ import annotations
 
 import copy
 import functools
-from importlib import resources
-
 import mujoco
 import numpy as np
 
-from jumpjax.config import SimConfig
-from jumpjax.episode import Robot
-from jumpjax.kinematics import LegGeometry, com
+from jumpjax.jump.config import SimConfig
+from jumpjax.jump.episode import Robot
+from jumpjax.robot.description import LEG_JOINTS, MJCF_PATH, Q0
+from jumpjax.robot.kinematics import LegGeometry, com
 
-MJCF_PATH = str(resources.files("jumpjax") / "assets" / "monopod.xml")
-Q0 = np.array([0.0, 0.0, 0.25, -0.24010055, 0.70927762, -1.41852924])  # reference q_0
 FREEZE_TIME = 0.2  # reference startTrust [s]
 FREEZE_BASE_KP, FREEZE_BASE_KD = 100.0, 10.0
 FREEZE_LEG_KP, FREEZE_LEG_KD = 10.0, 0.2
-LEG_JOINTS = ("lf_haa_joint", "lf_hfe_joint", "lf_kfe_joint")
 FRICTION_CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jumpjax.metrics import rpe, summarize
+from jumpjax.task.metrics import rpe, summarize
 
 PAPER_RESULTS_ENV_VAR = "JUMPJAX_PAPER_RESULTS"
 PAPER_RESULTS_DIR = Path(__file__).resolve().parents[2] / "shared" / "reference" / "paper-results"

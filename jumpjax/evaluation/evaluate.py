@@ -19,10 +19,12 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jumpjax import figures, metrics, mujoco_c, oracle, paper_results, planner, targets as targets_mod
-from jumpjax.policy import Policy
-from jumpjax.reward import COST_NAMES
-from jumpjax.simulator import Simulator
+from jumpjax.evaluation import figures, oracle, paper_results
+from jumpjax.task import metrics, targets as targets_mod
+from jumpjax.jump import mujoco_c, planner
+from jumpjax.evaluation.policy import Policy
+from jumpjax.jump.reward import COST_NAMES
+from jumpjax.jump.simulator import Simulator
 
 ENGINES = ("mjx", "mujoco")
 ENGINE_NAMES = {"mjx": "MJX", "mujoco": "MuJoCo C"}

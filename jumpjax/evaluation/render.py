@@ -19,9 +19,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from jumpjax import episode
-from jumpjax.config import SimParams
-from jumpjax.mujoco_c import numpy_params, steps
+from jumpjax.jump import episode
+from jumpjax.jump.config import SimParams
+from jumpjax.jump.mujoco_c import numpy_params, steps
 
 BACKENDS = ("egl", "osmesa", "glfw")
 TARGET_RADIUS = 0.015  # [m], drawn as a sphere at the target CoM

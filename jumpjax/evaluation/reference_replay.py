@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from jumpjax import metrics, paper_results
-from jumpjax.config import SimConfig, SimParams
+from jumpjax.evaluation import paper_results
+from jumpjax.task import metrics
+from jumpjax.jump.config import SimConfig, SimParams
 
 GAZEBO_REST_COM = np.array([-0.01825, 0.00275, 0.26161])
 """Gazebo's CoM at release: the median c_end of the 38 rows of the 100k file whose ballistic
@@ -41,12 +42,12 @@ def run(reference: dict, engine: str = "mjx", cfg: SimConfig = SimConfig(), para
     if engine == "mjx":
         import jax
 
-        from jumpjax.simulator import Simulator
+        from jumpjax.jump.simulator import Simulator
 
         sim = Simulator(cfg)
         records = jax.device_get(jax.jit(sim.rollout)(params, targets, actions).records)
     elif engine == "mujoco":
-        from jumpjax import mujoco_c
+        from jumpjax.jump import mujoco_c
 
         records = mujoco_c.rollout(params, targets, actions, cfg, workers=workers)
     else:

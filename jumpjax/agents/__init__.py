@@ -1,0 +1,1 @@
+"""Learning algorithms as pure functions: TD3 and the device replay buffer."""

@@ -1,0 +1,1 @@
+"""Guided-RL training: the compiled training loop and the host loop (Experiment)."""

@@ -1,0 +1,1 @@
+"""One GRL jump: configuration, planner, controller, reward, the episode logic and its two engines."""

@@ -1,0 +1,1 @@
+"""The robot: its MJCF (assets/), description constants and closed-form kinematics."""
