@@ -6,15 +6,12 @@ import csv
 import json
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import eval as eval_cli
-from jumpjax.agents import td3
 from jumpjax.evaluation import evaluate, paper_results
 from jumpjax.task import metrics
-from jumpjax.grl import trainer
 from jumpjax.jump import model, planner
 from jumpjax.robot import kinematics
 from jumpjax.grl.experiment import Experiment
@@ -39,19 +36,58 @@ def _read_csv(path):
         return list(csv.DictReader(f))
 
 
-def test_policy_act_is_the_trainers_policy(run):
+def _numpy_actor(params, obs):
+    """The actor written out: 6 -> L -> 2L -> L -> 5, ReLU, tanh (reference TD3 actor)."""
+    x = np.asarray(obs, dtype=np.float64)
+    layers = params["params"]
+    for i in range(4):
+        x = x @ np.asarray(layers[f"Dense_{i}"]["kernel"], np.float64) + np.asarray(layers[f"Dense_{i}"]["bias"], np.float64)
+        x = np.maximum(x, 0.0) if i < 3 else np.tanh(x)
+    return x
+
+
+def test_policy_act_is_the_trained_actor_on_c0_and_target(run):
     targets = load_targets(TARGETS)
     cfg = run.cfg
-    params = jax.tree.map(lambda x: x[0], run.state.agent.actor_params)  # the trainer's final actor
-    expected = np.asarray(td3.policy(params, trainer.observe(cfg, jnp.asarray(cfg.sim.c0), jnp.asarray(targets)), cfg.td3))
+    assert not cfg.train.normalize_obs  # the observation is the raw (c0, c_tg)
+    params = jax.tree.map(lambda x: np.asarray(x[0]), run.state.agent.actor_params)  # the trainer's final actor
+    obs = np.concatenate([np.broadcast_to(cfg.sim.c0, targets.shape), targets], axis=1)
+    expected = _numpy_actor(params, obs)
     policy = Policy.load(run.run_dir)
     assert policy.step == 96 and policy.agent == 0
     batch = np.asarray(policy.act(targets))
-    np.testing.assert_allclose(batch, expected, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(policy.act(targets[2])), expected[2], atol=1e-6)
+    np.testing.assert_allclose(batch, expected, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(policy.act(targets[2])), expected[2], atol=1e-5)
     assert np.all(np.abs(batch) <= 1.0)
     earlier = np.asarray(Policy.load(run.run_dir, step=48).act(targets))
     assert not np.allclose(earlier, batch)  # the step is honoured: 48 episodes of learning changed the actor
+
+
+def test_policy_loads_in_a_fresh_process_without_x64_or_a_simulator(run):
+    """Inference reads only the actor: no 64-bit JAX, no MuJoCo model, no mjx.put_model."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, jax, numpy as np\n"
+        "from mujoco import mjx\n"
+        "from jumpjax.evaluation.policy import Policy\n"
+        "from jumpjax.jump import model\n"
+        "puts = []\n"
+        "mjx.put_model = lambda *a, **k: puts.append(1)\n"
+        f"p = Policy.load({run.run_dir!r})\n"
+        "a = np.asarray(p.act(np.array([[0.2, 0.1, 0.3], [-0.1, 0.2, 0.4]])))\n"
+        "assert not jax.config.jax_enable_x64\n"
+        "assert model.load.cache_info().currsize == 0 and not puts, 'a simulator was built'\n"
+        "print(repr(a.tolist()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    actions = np.array(eval(out.stdout.strip().splitlines()[-1]))
+    params = jax.tree.map(lambda x: np.asarray(x[0]), run.state.agent.actor_params)
+    c0 = np.asarray(run.cfg.sim.c0)
+    targets = np.array([[0.2, 0.1, 0.3], [-0.1, 0.2, 0.4]])
+    np.testing.assert_allclose(actions, _numpy_actor(params, np.hstack([np.tile(c0, (2, 1)), targets])), atol=1e-5)
 
 
 def test_plan_is_the_episodes_reference(run):

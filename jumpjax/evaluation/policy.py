@@ -1,7 +1,9 @@
 """A trained policy for inference: target -> action, lift-off state and thrust references.
 
-``Policy.load`` reads one agent of a run directory. ``act`` is the trainer's deterministic
-policy (``td3.policy`` on ``trainer.observe``), jitted for one target (3,) or a batch (N, 3).
+``Policy.load`` reads one agent's actor from a run directory (``RunDir``): no simulator is built
+and 64-bit JAX is not needed, so inference starts in a fresh process in about a second. ``act``
+is the trainer's deterministic policy (``observation.greedy_actions``), jitted for one target
+(3,) or a batch (N, 3).
 ``plan`` adds what the robot would execute: the physical action, the commanded lift-off state,
 the Bezier CoM reference and the joint references of the thrust, computed by the very planner
 and episode functions the simulator runs.
@@ -16,12 +18,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jumpjax.grl import trainer
+from jumpjax.agents import td3
+from jumpjax.grl import observation, trainer
 from jumpjax.jump import episode, model, planner
 from jumpjax.runs.run_config import RunConfig
+from jumpjax.runs.run_dir import RunDir
 
 
-_act = jax.jit(trainer.greedy_actions, static_argnums=0)  # the trainer's deterministic action
+_act = jax.jit(observation.greedy_actions, static_argnums=0)  # the trainer's deterministic action
 
 
 @functools.lru_cache(maxsize=8)
@@ -57,13 +61,12 @@ class Policy:
 
     @staticmethod
     def load(run, step: int | None = None, agent: int = 0) -> "Policy":
-        """Agent ``agent`` of a run directory (or loaded ``Experiment``) at checkpoint ``step``
-        (default: the latest checkpoint common to all agents)."""
-        from jumpjax.grl.experiment import Experiment
-
-        experiment = run if isinstance(run, Experiment) else Experiment.load(run)
-        step = experiment.latest_checkpoint() if step is None else step
-        return Policy.from_state(experiment, experiment.restore(step), agent)
+        """Agent ``agent`` of a run (a directory path, a ``RunDir`` or an ``Experiment``) at
+        checkpoint ``step`` (default: the latest checkpoint common to all agents)."""
+        run = run if isinstance(run, RunDir) else getattr(run, "run", None) or RunDir(run)
+        step = run.latest_checkpoint() if step is None else step
+        actor_params = jax.tree.map(jnp.asarray, run.restore_actor(step, agent))
+        return Policy(run.cfg, actor_params, trainer.make_hparams(run.agent_config(agent)), step, agent)
 
     @staticmethod
     def from_state(experiment, state, agent: int = 0) -> "Policy":
@@ -77,7 +80,7 @@ class Policy:
     @staticmethod
     def untrained(cfg: RunConfig, seed: int = 0) -> "Policy":
         """A freshly initialised actor (for timing and tests: the cost does not depend on weights)."""
-        return Policy(cfg, trainer.init_agent(seed, cfg).agent.actor_params, trainer.make_hparams(cfg))
+        return Policy(cfg, td3.init(jax.random.PRNGKey(seed), cfg.td3).actor_params, trainer.make_hparams(cfg))
 
     def act(self, targets):
         """Actions in [-1, 1]^5, float32: (5,) for a target (3,), (N, 5) for targets (N, 3)."""

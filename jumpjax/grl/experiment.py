@@ -9,7 +9,6 @@ logs (CSV, TensorBoard, a progress bar) and saves per-agent checkpoints.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import os
 import platform
@@ -25,17 +24,12 @@ from tqdm.auto import tqdm
 from jumpjax import __version__
 from jumpjax.grl import trainer
 from jumpjax.runs import checkpoint
-from jumpjax.runs.run_config import RunConfig, apply_overrides, dumps, from_dict
+from jumpjax.runs.run_config import RunConfig, apply_overrides
+from jumpjax.runs.run_dir import Agent, RunDir
 from jumpjax.jump.simulator import Simulator
 from jumpjax.task.targets import load_targets
 
 EVAL_FIELDS = ("eval_front_rpe", "eval_back_rpe", "eval_n_feasible", "eval_mean_rpe", "eval_median_rpe")
-
-
-@dataclasses.dataclass(frozen=True)
-class Agent:
-    seed: int
-    overrides: dict  # traced-field values of a sweep combination
 
 
 def environment() -> dict:
@@ -49,17 +43,13 @@ def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def _agent_dir(run_dir: str, index: int) -> str:
-    return os.path.join(run_dir, f"agent_{index:03d}")
-
-
 class Experiment:
     """One run directory: ``config.json``, and ``agent_XXX/`` with metrics, events, checkpoints."""
 
-    def __init__(self, cfg: RunConfig, run_dir: str, agents: list[Agent]):
-        if not agents:
-            raise ValueError("an experiment needs at least one agent")
-        self.cfg, self.run_dir, self.agents = cfg, run_dir, agents
+    def __init__(self, run: RunDir):
+        self.run = run
+        cfg, agents = run.cfg, run.agents
+        self.cfg, self.run_dir, self.agents = cfg, run.path, agents
         self.sim = Simulator(cfg.sim)
         accurate = cfg.train.eval_accurate and jax.config.jax_enable_x64 and cfg.sim.accurate() != cfg.sim
         self.eval_sim = Simulator(cfg.sim.accurate()) if accurate else self.sim
@@ -73,27 +63,12 @@ class Experiment:
     # ---- construction -------------------------------------------------------------------
     @staticmethod
     def create(cfg: RunConfig, run_dir: str, seeds: list[int], sweep: list[dict]) -> "Experiment":
-        if os.path.exists(os.path.join(run_dir, "config.json")):
-            raise FileExistsError(f"{run_dir} already holds a run; use --resume {run_dir} or another --run-dir")
         agents = [Agent(seed, combo) for combo in sweep for seed in seeds]
-        os.makedirs(run_dir, exist_ok=True)
-        with open(os.path.join(run_dir, "config.json"), "w") as f:
-            f.write(dumps(cfg, agents=[dataclasses.asdict(a) for a in agents], environment=environment()))
-        return Experiment(cfg, run_dir, agents)
+        return Experiment(RunDir.create(run_dir, cfg, agents, environment()))
 
     @staticmethod
     def load(run_dir: str) -> "Experiment":
-        path = os.path.join(run_dir, "config.json")
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"{run_dir} has no config.json: not a jumpjax run directory")
-        try:
-            with open(path) as f:
-                data = json.load(f)
-            agents = [Agent(int(a["seed"]), dict(a["overrides"])) for a in data["agents"]]
-            cfg = from_dict(data)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
-            raise ValueError(f"{path} is not a valid run configuration: {err}") from err
-        return Experiment(cfg, run_dir, agents)
+        return Experiment(RunDir(run_dir))
 
     def _mesh(self, n_agents: int):
         devices = jax.devices()
@@ -111,20 +86,14 @@ class Experiment:
         return self._place(_stack([trainer.init_agent(self.sim, a.seed, self.cfg) for a in self.agents]))
 
     def checkpoint_steps(self) -> list[int]:
-        """Episode counts saved for every agent, ascending."""
-        per_agent = [checkpoint.steps(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"))
-                     for i in range(len(self.agents))]
-        return sorted(set(per_agent[0]).intersection(*per_agent[1:]))
+        return self.run.checkpoint_steps()
 
     def latest_checkpoint(self) -> int:
-        common = self.checkpoint_steps()
-        if not common:
-            raise checkpoint.CheckpointError(f"{self.run_dir} has no checkpoint common to all agents")
-        return common[-1]
+        return self.run.latest_checkpoint()
 
     def restore(self, step: int):
         like = trainer.init_agent(self.sim, 0, self.cfg)
-        states = [checkpoint.restore(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"), step, like)
+        states = [checkpoint.restore(self.run.checkpoint_dir(i), step, like)
                   for i in range(len(self.agents))]
         state = _stack(states)
         if int(np.asarray(state.episodes).min()) != step or int(np.asarray(state.episodes).max()) != step:
@@ -136,7 +105,7 @@ class Experiment:
         host = jax.device_get(state)
         for i in range(len(self.agents)):
             agent_state = jax.tree.map(lambda x: x[i], host)
-            checkpoint.save(os.path.join(_agent_dir(self.run_dir, i), "checkpoints"), episodes, agent_state, keep)
+            checkpoint.save(self.run.checkpoint_dir(i), episodes, agent_state, keep)
 
     def _milestone_steps(self) -> list[int]:
         """The kept checkpoints: exactly the milestones (chunks end there), and the end."""
@@ -149,7 +118,7 @@ class Experiment:
 
         self._csv, self._tb = [], []
         for i in range(len(self.agents)):
-            directory = _agent_dir(self.run_dir, i)
+            directory = self.run.agent_dir(i)
             os.makedirs(directory, exist_ok=True)
             path = os.path.join(directory, "metrics.csv")
             rows = []

@@ -23,11 +23,9 @@ from jumpjax.jump import pool
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig
 from jumpjax.jump.simulator import Simulator
-from jumpjax.task.targets import C0_REFERENCE, sample_training_targets, test_grid
+from jumpjax.grl.observation import greedy_actions, observe  # noqa: F401 (part of the trainer's API)
+from jumpjax.task.targets import sample_training_targets, test_grid
 
-# (c0, c_tg) -> roughly [-1, 1]: c0 is constant, the targets span the training cylinder
-OBS_CENTER = np.array([*C0_REFERENCE, 0.0, 0.0, 0.375], dtype=np.float32)
-OBS_SCALE = np.array([1.0, 1.0, 1.0, 0.65, 0.65, 0.125], dtype=np.float32)
 
 
 @struct.dataclass
@@ -57,14 +55,6 @@ def make_hparams(cfg: RunConfig) -> Hparams:
     as_array = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float32), tree)
     return Hparams(td3=as_array(cfg.td3_hparams), sim=SimParams.default().replace(
         **{k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in vars(cfg.sim_params).items()}))
-
-
-def observe(cfg: RunConfig, c, targets):
-    """Agent observation (c, c_tg) in float32, optionally normalised."""
-    obs = jnp.concatenate([jnp.broadcast_to(c, targets.shape), targets], axis=-1).astype(jnp.float32)
-    if cfg.train.normalize_obs:
-        obs = (obs - OBS_CENTER) / OBS_SCALE
-    return obs
 
 
 def _example_transition(cfg: RunConfig):
@@ -204,12 +194,6 @@ def summarize_logs(sums) -> dict:
                 computed_steps=np.asarray(sums["computed_steps"]), iterations=np.asarray(sums["iterations"]),
                 **{k: np.asarray(v) for k, v in sums["losses"].items()})
     return logs
-
-
-def greedy_actions(cfg: RunConfig, actor_params, targets):
-    """The deterministic policy's actions for targets (..., 3), observed from c0."""
-    c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
-    return td3.policy(actor_params, observe(cfg, c0, targets), cfg.td3)
 
 
 def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hp: Hparams, targets=None):

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import logging
 import os
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -51,3 +53,36 @@ def restore(directory: str, step: int, like):
         raise CheckpointError(f"checkpoint {directory}/{step} does not match this run's configuration "
                               f"(first mismatches: {mismatch[:3]})")
     return restored
+
+
+def restore_part(directory: str, step: int, paths):
+    """Restores only the subtrees at ``paths`` (tuples of keys) of the checkpoint at ``step``, as
+    numpy arrays in their saved dtypes: no template of the whole state is needed, so the reader
+    builds no simulator and needs no 64-bit JAX."""
+    if step not in steps(directory):
+        raise CheckpointError(f"no checkpoint at step {step} in {directory} (found {steps(directory)})")
+    item_dir = os.path.join(os.path.abspath(directory), str(step), "default")
+    checkpointer = ocp.PyTreeCheckpointer()
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.ERROR)  # orbax warns that the step's (manager-level) metadata is elsewhere
+    try:
+        meta = checkpointer.metadata(item_dir)
+        tree = getattr(meta, "item_metadata", meta)
+        tree = getattr(tree, "tree", tree)
+        item = {}
+        for path in paths:
+            source, dest = tree, item
+            for key in path[:-1]:
+                source, dest = source[key], dest.setdefault(key, {})
+            dest[path[-1]] = jax.tree.map(lambda m: np.zeros(m.shape, m.dtype), source[path[-1]])
+        restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), item)
+        return checkpointer.restore(item_dir, args=ocp.args.PyTreeRestore(
+            item=item, restore_args=restore_args, partial_restore=True))
+    except CheckpointError:
+        raise
+    except Exception as err:  # orbax raises many types for unreadable files
+        raise CheckpointError(f"checkpoint {directory}/{step} is corrupt or unreadable: "
+                              f"{type(err).__name__}: {err}") from err
+    finally:
+        absl.setLevel(level)

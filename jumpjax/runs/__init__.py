@@ -1,0 +1,1 @@
+"""Run configuration, presets and overrides, run directories, checkpoints and the XLA cache."""
