@@ -24,11 +24,12 @@ TESTS = ["tests/test_reference.py", "tests/test_planner_reward.py", "tests/test_
 # name: (file, exact source text, replacement). The issue's list first, then ours.
 MUTATIONS = {
     "mu 0.8 -> 8": ("jumpjax/jump/config.py", "mu: jnp.ndarray = 0.8", "mu: jnp.ndarray = 8.0"),
-    "swap w5 and w6": ("jumpjax/jump/reward.py", "1000.0, 30.0, 100.0, 100.0, 10.0)", "1000.0, 100.0, 30.0, 100.0, 10.0)"),
-    "zero the joint-range cost": ("jumpjax/jump/episode.py", "xp.sum(reward.activation(xp, range_arg, lo, hi)),",
-                                  "0.0 * xp.sum(reward.activation(xp, range_arg, lo, hi)),"),
-    "zero the lift-off velocity cost": ("jumpjax/jump/episode.py", "        xp.sqrt(xp.sum(((ep.base_vel_lo",
-                                        "        0.0 * xp.sqrt(xp.sum(((ep.base_vel_lo"),
+    "swap w5 and w6": ("jumpjax/jump/reward.py", "liftoff_velocity=30.0, liftoff_position=100.0",
+                       "liftoff_velocity=100.0, liftoff_position=30.0"),
+    "zero the joint-range cost": ("jumpjax/jump/episode.py", "joint_range=xp.sum(reward.activation(xp, range_arg, lo, hi)),",
+                                  "joint_range=0.0 * xp.sum(reward.activation(xp, range_arg, lo, hi)),"),
+    "zero the lift-off velocity cost": ("jumpjax/jump/episode.py", "liftoff_velocity=xp.sqrt(xp.sum((liftoff_velocity",
+                                        "liftoff_velocity=0.0 * xp.sqrt(xp.sum((liftoff_velocity"),
     "exploration noise 0.4 -> 0.04": ("jumpjax/agents/td3.py", "expl_noise: jax.Array | float = 0.4",
                                       "expl_noise: jax.Array | float = 0.04"),
     "warm-up 1280 -> 128": ("jumpjax/runs/run_config.py", "random_episodes: int = 1280", "random_episodes: int = 128"),

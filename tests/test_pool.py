@@ -24,8 +24,8 @@ def test_pool_yields_exactly_the_rollout_jumps(sim, rollout, jumps, slots, steps
     records, iterations, useful, computed, harvested = jax.jit(
         lambda t, a: pool.collect(sim, params, t, a, slots, steps))(targets, actions)
     expected = rollout(targets, actions).records
-    for name, value in expected._asdict().items():
-        np.testing.assert_allclose(np.asarray(getattr(records, name)), np.asarray(value), rtol=1e-8, atol=1e-8,
+    for name, value in expected.flat().items():
+        np.testing.assert_allclose(np.asarray(records.flat()[name]), np.asarray(value), rtol=1e-8, atol=1e-8,
                                    err_msg=name)
     # every useful step is a step of a jump that had not ended: their count is the jumps' steps
     assert int(useful) == int(np.sum(np.asarray(expected.steps) + 1))

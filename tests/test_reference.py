@@ -197,12 +197,13 @@ def test_every_cost_term_recomputed_from_a_mujoco_trace(name):
     np.testing.assert_allclose(record.c_end, c_end, atol=1e-9)
     for i, term in enumerate(("unilateral", "friction", "singularity", "joint_range", "joint_torque",
                               "liftoff_velocity", "liftoff_position", "ballistic", "no_touchdown")):
+        ours = getattr(record.costs, term)
         if term == "joint_range" and name == "singular thrust":
             # near the straight leg the DLS wanders over far branches before it converges, and
             # round-off picks the branch: both sums are large, not equal
-            assert record.costs[i] > 1000 and costs[i] > 1000
+            assert ours > 1000 and costs[i] > 1000
             continue
-        assert record.costs[i] == pytest.approx(costs[i], rel=1e-6, abs=1e-9), term
+        assert ours == pytest.approx(costs[i], rel=1e-6, abs=1e-9), term
     assert record.reward == pytest.approx(total, rel=1e-6, abs=1e-9)
     assert bool(record.singular) == (name == "singular thrust")
     if name.startswith("back"):  # the violation terms are exercised

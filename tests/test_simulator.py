@@ -54,8 +54,8 @@ def test_batched_equals_unbatched(rollout):
     batched = rollout(targets, actions).records
     for i in range(len(targets)):
         single = rollout(targets[i:i + 1], actions[i:i + 1]).records
-        for name, value in single._asdict().items():
-            np.testing.assert_allclose(np.asarray(getattr(batched, name))[i], np.asarray(value)[0],
+        for name, value in single.flat().items():
+            np.testing.assert_allclose(np.asarray(batched.flat()[name])[i], np.asarray(value)[0],
                                        rtol=1e-9, atol=1e-9, err_msg=name)
 
 
@@ -63,8 +63,9 @@ def test_good_jumps_touch_down_near_their_targets(rollout):
     rec = rollout(GOOD_JUMPS[:, :3], GOOD_JUMPS[:, 3:]).records
     assert np.all(rec.touchdown) and not np.any(rec.aborted | rec.singular | rec.nonfinite | rec.timeout)
     assert np.all(np.asarray(rec.distance)[:2] < 7e-3) and np.all(np.asarray(rec.reward)[:2] > 1000)
-    np.testing.assert_allclose(rec.reward, np.maximum(0, rec.landing - rec.costs @ np.asarray(SimParams().weights)),
-                               rtol=1e-12)
+    w = SimParams().weights
+    penalty = sum(getattr(w, name) * np.asarray(getattr(rec.costs, name)) for name in w._fields)
+    np.testing.assert_allclose(rec.reward, np.maximum(0, rec.landing - penalty), rtol=1e-12)
 
 
 def test_touchdown_agrees_with_ballistic_flight(rollout):
@@ -101,7 +102,7 @@ def test_bad_values_give_flagged_finite_episodes(rollout):
     rec = rollout(targets, actions).records
     np.testing.assert_array_equal(rec.nonfinite, [False, True, True, True])
     assert np.all(np.asarray(rec.reward)[1:] == 0.0)
-    for name, value in rec._asdict().items():
+    for name, value in rec.flat().items():
         assert np.all(np.isfinite(np.asarray(value, dtype=float))), name
 
 
@@ -109,13 +110,13 @@ def test_unreachable_apex_aborts_before_motion(rollout):
     # slowest, flattest launch towards a high target: the apex stays below it
     rec = rollout(np.array([[0.4, 0.0, 0.5]]), np.array([[-1.0, -1.0, -1.0, -1.0, -1.0]])).records
     assert rec.aborted[0] and rec.steps[0] == 0 and rec.reward[0] == 0.0
-    assert rec.costs[0, 7] == 100.0 and rec.costs[0, 8] == 100.0
+    assert rec.costs.ballistic[0] == 100.0 and rec.costs.no_touchdown[0] == 100.0
 
 
 def test_straight_leg_plan_is_flagged_singular(rollout):
     # r = 0.32 m (the full extension) with a slow lift-off speed: the leg overshoots 0.32 m
     rec = rollout(np.array([[0.0, 0.0, 0.3]]), np.array([[-0.04, 0.1, 1.0, -0.09, -0.91]])).records
-    assert rec.singular[0] and rec.costs[0, 2] == 100.0 and not rec.touchdown[0]
+    assert rec.singular[0] and rec.costs.singularity[0] == 100.0 and not rec.touchdown[0]
 
 
 @pytest.mark.parametrize("targets, actions, message", [

@@ -493,7 +493,7 @@ def replay_mujoco(solution: Solution, cfg: SimConfig = SimConfig(), params: SimP
     if start == "plan":
         data.qpos[:], data.qvel[:] = solution.xs[0, :6], solution.xs[0, 6:]
         mujoco.mj_forward(model, data)
-    params = SimParams(**{k: np.asarray(v, dtype=np.float64) for k, v in vars(params).items()})
+    params = params.cast(np.float64, np)
     q_refs, v_refs, taus = solution.references()
     target = solution.plan.target
     platform = episode.platform_position(np, monopod.robot, target)

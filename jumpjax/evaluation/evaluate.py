@@ -68,7 +68,9 @@ def evaluate_policy(policy: Policy, targets, engine: str = "mjx", workers: int =
         records = mjx_rollout(policy.cfg.sim)(policy.hparams.sim, targets, actions).records
     else:
         records = mujoco_c.rollout(policy.hparams.sim, targets, actions, policy.cfg.sim, workers=workers)
-    records = {k: np.asarray(v) for k, v in jax.device_get(records)._asdict().items()}
+    records = jax.device_get(records)
+    records = dict({k: np.asarray(v) for k, v in records._asdict().items()},
+                   costs=np.stack(records.costs, axis=-1))  # (N, 9), columns costs_<term>
     seconds = time.perf_counter() - start
     physical = planner.action_to_physical(np, actions.astype(np.float64), policy.cfg.sim.action_ranges)
     c0 = np.asarray(policy.cfg.sim.c0)

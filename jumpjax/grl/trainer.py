@@ -19,7 +19,7 @@ from flax import struct
 
 from jumpjax.agents import replay, td3
 from jumpjax.task import metrics
-from jumpjax.jump import pool
+from jumpjax.jump import pool, reward
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig
 from jumpjax.jump.simulator import Simulator
@@ -53,8 +53,7 @@ class AgentState:
 
 def make_hparams(cfg: RunConfig) -> Hparams:
     as_array = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float32), tree)
-    return Hparams(td3=as_array(cfg.td3_hparams), sim=SimParams.default().replace(
-        **{k: jnp.asarray(v, dtype=jnp.result_type(float)) for k, v in vars(cfg.sim_params).items()}))
+    return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast())
 
 
 def _example_transition(cfg: RunConfig):
@@ -104,7 +103,10 @@ def updates_due(episodes, cfg: RunConfig):
     return jnp.floor(jnp.maximum(episodes - tc.random_episodes, 0) * tc.updates_per_episode).astype(jnp.int32)
 
 
-LOG_SUMS = ("reward", "distance", "rpe", "feasible", "touchdown", "aborted", "singular", "nonfinite")
+# per-episode logs, summed over a chunk (means in summarize_logs); cost_<term> is w_i C_i, so the
+# terms add up to the penalty the reward subtracts (MuJoCo Playground logs its reward terms so too)
+COST_LOGS = tuple(f"cost_{name}" for name in reward.COST_NAMES)
+LOG_SUMS = ("reward", "landing", "distance", "rpe", "feasible", "touchdown", "aborted", "singular", "nonfinite") + COST_LOGS
 
 
 def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict):
@@ -150,7 +152,8 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
     rpe = metrics.rpe(records.c_end, jump_targets, c0)
     per_jump = dict(reward=records.reward, distance=records.distance, rpe=rpe, feasible=rpe <= metrics.FEASIBLE_RPE,
                     touchdown=records.touchdown, aborted=records.aborted, singular=records.singular,
-                    nonfinite=records.nonfinite | ~valid_action)
+                    nonfinite=records.nonfinite | ~valid_action, landing=records.landing,
+                    **dict(zip(COST_LOGS, reward.weighted(records.costs, hp.sim.weights))))
     sums = dict(
         {k: sums[k] + jnp.sum(jnp.where(take, v, 0), dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
          for k, v in per_jump.items()},

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from jumpjax.jump.planner import ACTION_RANGES
-from jumpjax.jump.reward import REFERENCE_WEIGHTS
+from jumpjax.jump.reward import REFERENCE_WEIGHTS, Costs
 
 C0_REFERENCE = (-0.01303, 0.00229, 0.25252)  # the reference's hard-coded initial CoM
 PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 10 cm)
@@ -93,7 +93,7 @@ class SimParams:
     kp: jnp.ndarray = 10.0  # leg PD stiffness [Nm/rad]
     kd: jnp.ndarray = 0.2  # leg PD damping [Nm s/rad]
     tau_max: jnp.ndarray = 8.0  # torque limit [Nm]
-    weights: jnp.ndarray = REFERENCE_WEIGHTS  # the nine penalty weights w_0..w_8
+    weights: Costs = REFERENCE_WEIGHTS  # the penalty weights, by term
     mu: jnp.ndarray = 0.8  # friction coefficient assumed by the reward
     touchdown_force: jnp.ndarray = 1.0  # contact-force norm that counts as touchdown [N]
     apex_foot_z: jnp.ndarray = 0.017  # the foot counts as airborne above this height [m]
@@ -102,11 +102,13 @@ class SimParams:
     landing_eps: jnp.ndarray = 1e-15
     landing_scale: jnp.ndarray = 1000.0
 
+    def cast(self, dtype=None, xp=jnp) -> "SimParams":
+        """Every value as an array of ``dtype`` (default: JAX's default float) in namespace ``xp``:
+        the one converter (the trainer's traced values, MuJoCo C's float64 numpy)."""
+        dtype = dtype or jnp.result_type(float)
+        return jax.tree.map(lambda x: xp.asarray(x, dtype=dtype), self)
+
     @staticmethod
     def default(dtype=None) -> "SimParams":
         """Reference values as arrays of the default float type."""
-        params = SimParams()
-        return params.replace(**{
-            f.name: jnp.asarray(np.asarray(getattr(params, f.name)), dtype=dtype or jnp.result_type(float))
-            for f in dataclasses.fields(params)
-        })
+        return SimParams().cast(dtype)

@@ -32,6 +32,15 @@ class Robot(NamedTuple):
     cfg: SimConfig
 
 
+class ThrustCosts(NamedTuple):
+    """The running cost terms, summed over the thrust's 1 ms steps."""
+
+    unilateral: object
+    friction: object
+    joint_range: object
+    joint_torque: object
+
+
 class EpisodeState(NamedTuple):
     step: object  # physics steps simulated so far
     lifted: object
@@ -47,7 +56,7 @@ class EpisodeState(NamedTuple):
     c_lo: object  # actual CoM at lift-off (or at the end if it never lifted off)
     cd_lo: object
     c_end: object  # CoM at the end of the episode (latest finite value while running)
-    running: object  # (4,) unilateral, friction, joint range, torque costs summed over thrust
+    running: ThrustCosts  # costs summed over the thrust
     base_vel_lo: object  # base velocity at lift-off (the reference code's C5 compares it with cd_lo)
     force: object  # contact force the costs see (with stale_contact_force, the last non-zero one)
 
@@ -60,7 +69,7 @@ class JumpRecord(NamedTuple):
     cd_lo_actual: object
     c_lo_cmd: object
     cd_lo_cmd: object
-    costs: object  # (9,) unweighted, in reward.COST_NAMES order
+    costs: reward.Costs  # unweighted terms
     landing: object  # R_lt
     reward: object
     distance: object  # ||c_end - c_tg||
@@ -72,6 +81,13 @@ class JumpRecord(NamedTuple):
     nonfinite: object
     late_contact: object  # the foot still pushed after T_th: the flight was not ballistic from c_lo
     steps: object
+
+    def flat(self) -> dict:
+        """Every field by name, with the cost terms as ``costs.<term>``."""
+        out = {}
+        for name, value in self._asdict().items():
+            out.update({f"costs.{k}": v for k, v in value._asdict().items()} if name == "costs" else {name: value})
+        return out
 
 
 def _finite(xp, *arrays):
@@ -98,7 +114,7 @@ def start(xp, robot: Robot, action, target, qpos, qvel):
         singular=false, touchdown=false, timeout=false, ik_clipped=false, nonfinite=~finite_input,
         late_contact=false,
         c_lo=c_now, cd_lo=cd_now, c_end=c_now,
-        running=xp.zeros(4, dtype=dtype), base_vel_lo=qvel[:3], force=xp.zeros(3, dtype=dtype),
+        running=ThrustCosts(*(xp.zeros((), dtype=dtype) for _ in ThrustCosts._fields)), base_vel_lo=qvel[:3], force=xp.zeros(3, dtype=dtype),
     )
     return plan, target, ep
 
@@ -178,13 +194,15 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     lo, hi = robot.joint_range[:, 0], robot.joint_range[:, 1]
     range_arg = q if cfg.costs_on_measured else q_des
     torque_arg = tau_cmd if cfg.costs_on_measured else tau_ff
-    step_costs = xp.stack([
-        reward.activation(xp, force[2], 0.0, np.inf),
-        reward.activation(xp, xp.sqrt(force[0] ** 2 + force[1] ** 2) - params.mu * force[2], -np.inf, 0.0),
-        xp.sum(reward.activation(xp, range_arg, lo, hi)),
-        xp.sum(reward.activation(xp, torque_arg, -params.tau_max, params.tau_max)),
-    ])
-    running = ep.running + xp.where(thrust & finite_state, xp.nan_to_num(step_costs), 0.0)
+    step_costs = ThrustCosts(
+        unilateral=reward.activation(xp, force[2], 0.0, np.inf),
+        friction=reward.activation(xp, xp.sqrt(force[0] ** 2 + force[1] ** 2) - params.mu * force[2], -np.inf, 0.0),
+        joint_range=xp.sum(reward.activation(xp, range_arg, lo, hi)),
+        joint_torque=xp.sum(reward.activation(xp, torque_arg, -params.tau_max, params.tau_max)),
+    )
+    counted = thrust & finite_state
+    running = ThrustCosts(*(total + xp.where(counted, xp.nan_to_num(step), 0.0)
+                            for total, step in zip(ep.running, step_costs)))
 
     foot = qpos[:3] + kinematics.foot_position(xp, geo, q)
     singular_now = thrust & (xp.sqrt(xp.sum((foot - qpos[:3]) ** 2)) > params.singular_distance)
@@ -224,14 +242,18 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
 def finish(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState) -> JumpRecord:
     """Cost terms and reward of a finished episode (reward 0 for non-finite episodes)."""
     _, ballistic = reward.ballistic_check(xp, plan.c_lo, plan.cd_lo, target, controller.GRAVITY)
-    singular_cost = xp.where(ep.singular, 100.0, 0.0)
-    no_touchdown = xp.where(ep.touchdown, 0.0, 100.0)
-    costs = xp.stack([
-        ep.running[0], ep.running[1], singular_cost, ep.running[2], ep.running[3],
-        xp.sqrt(xp.sum(((ep.base_vel_lo if robot.cfg.liftoff_velocity == "base" else ep.cd_lo) - plan.cd_lo) ** 2)),
-        xp.sqrt(xp.sum((ep.c_lo - plan.c_lo) ** 2)),
-        ballistic, no_touchdown,
-    ])
+    liftoff_velocity = ep.base_vel_lo if robot.cfg.liftoff_velocity == "base" else ep.cd_lo
+    costs = reward.Costs(
+        unilateral=ep.running.unilateral,
+        friction=ep.running.friction,
+        singularity=xp.where(ep.singular, 100.0, 0.0),
+        joint_range=ep.running.joint_range,
+        joint_torque=ep.running.joint_torque,
+        liftoff_velocity=xp.sqrt(xp.sum((liftoff_velocity - plan.cd_lo) ** 2)),
+        liftoff_position=xp.sqrt(xp.sum((ep.c_lo - plan.c_lo) ** 2)),
+        ballistic=ballistic,
+        no_touchdown=xp.where(ep.touchdown, 0.0, 100.0),
+    )
     distance = xp.sqrt(xp.sum((ep.c_end - target) ** 2))
     landing = reward.landing_reward(xp, distance, params.landing_k, params.landing_eps, params.landing_scale)
     total = reward.total_reward(xp, landing, costs, params.weights)
@@ -239,7 +261,7 @@ def finish(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState) 
     return JumpRecord(
         c_end=ep.c_end, c_lo_actual=ep.c_lo, cd_lo_actual=ep.cd_lo,
         c_lo_cmd=plan.c_lo, cd_lo_cmd=plan.cd_lo,
-        costs=xp.where(valid, costs, 0.0), landing=xp.where(valid, landing, 0.0),
+        costs=reward.Costs(*(xp.where(valid, c, 0.0) for c in costs)), landing=xp.where(valid, landing, 0.0),
         reward=xp.where(valid, total, 0.0), distance=distance,
         aborted=ep.aborted, singular=ep.singular, touchdown=ep.touchdown, timeout=ep.timeout,
         ik_clipped=ep.ik_clipped, nonfinite=ep.nonfinite, late_contact=ep.late_contact, steps=ep.step,

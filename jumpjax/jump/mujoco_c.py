@@ -16,7 +16,7 @@ from jumpjax.jump.model import load
 
 def numpy_params(params: SimParams) -> SimParams:
     """SimParams as float64 numpy scalars/arrays, for the numpy episode logic."""
-    return SimParams(**{k: np.asarray(v, dtype=np.float64) for k, v in vars(params).items()})
+    return params.cast(np.float64, np)
 
 
 def steps(monopod, params: SimParams, target, action, every: int = 1):

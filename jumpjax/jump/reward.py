@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
-COST_NAMES = (
-    "unilateral",  # 0: sum of negative normal forces during thrust
-    "friction",  # 1: sum of friction-cone violations during thrust
-    "singularity",  # 2: 100 if the foot-base distance exceeded its limit during thrust
-    "joint_range",  # 3: sum of joint-range violations during thrust
-    "joint_torque",  # 4: sum of torque-limit violations during thrust
-    "liftoff_velocity",  # 5: ||actual - commanded lift-off CoM velocity||
-    "liftoff_position",  # 6: ||actual - commanded lift-off CoM position||
-    "ballistic",  # 7: 100 if the apex is too low, else the ideal-ballistic landing error
-    "no_touchdown",  # 8: 100 unless the foot touched down
-)
-REFERENCE_WEIGHTS = (1000.0, 0.1, 10.0, 0.01, 1000.0, 30.0, 100.0, 100.0, 10.0)
+from typing import NamedTuple
+
+class Costs(NamedTuple):
+    """The nine penalty terms of the reference reward (§4), by name. The same type holds their
+    weights (``SimParams.weights``), so ``--set sim.weights.ballistic=50`` names what it changes."""
+
+    unilateral: object  # sum of negative normal forces during thrust
+    friction: object  # sum of friction-cone violations during thrust
+    singularity: object  # 100 if the foot-base distance exceeded its limit during thrust
+    joint_range: object  # sum of joint-range violations during thrust
+    joint_torque: object  # sum of torque-limit violations during thrust
+    liftoff_velocity: object  # ||actual - commanded lift-off CoM velocity||
+    liftoff_position: object  # ||actual - commanded lift-off CoM position||
+    ballistic: object  # 100 if the apex is too low, else the ideal-ballistic landing error
+    no_touchdown: object  # 100 unless the foot touched down
+
+
+COST_NAMES = Costs._fields
+REFERENCE_WEIGHTS = Costs(unilateral=1000.0, friction=0.1, singularity=10.0, joint_range=0.01, joint_torque=1000.0,
+                          liftoff_velocity=30.0, liftoff_position=100.0, ballistic=100.0, no_touchdown=10.0)
 BALLISTIC_ABORT_COST = 100.0
 
 
@@ -42,6 +50,11 @@ def ballistic_check(xp, c_lo, cd_lo, target, gravity=9.81):
     return reachable, xp.where(reachable, error, BALLISTIC_ABORT_COST)
 
 
-def total_reward(xp, landing, costs, weights):
+def weighted(costs: Costs, weights: Costs) -> Costs:
+    """w_i C_i, term by term."""
+    return Costs(*(w * c for w, c in zip(weights, costs)))
+
+
+def total_reward(xp, landing, costs: Costs, weights: Costs):
     """max(0, R_lt - sum_i w_i C_i)."""
-    return xp.maximum(0.0, landing - xp.sum(weights * costs, axis=-1))
+    return xp.maximum(0.0, landing - sum(weighted(costs, weights)))

@@ -93,7 +93,7 @@ class Simulator:
         return contextlib.nullcontext() if self.cfg.float64 else jax.enable_x64(False)
 
     def _params(self, params: SimParams) -> SimParams:
-        return jax.tree.map(lambda x: jnp.asarray(x, self.dtype), params)
+        return params.cast(self.dtype)
 
     # ---- the steppable core (one jump) -------------------------------------------------
     def reset(self, params: SimParams, target, action) -> JumpState:

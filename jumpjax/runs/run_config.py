@@ -136,8 +136,17 @@ def _split_override(item: str) -> tuple[str, str, str]:
 
 
 def _resolve(section: str, name: str) -> list[tuple[str, str, Any]]:
-    """(attribute, field, default) targets of one override key, with the td3.lr alias."""
+    """(attribute, field, default) targets of one override key, with the td3.lr alias; a named
+    term of a NamedTuple field (``sim.weights.ballistic``) resolves to (attribute, "weights.ballistic", default)."""
     fields = _section_fields(section)
+    if "." in name:
+        field, term = name.split(".", 1)
+        value = fields.get(field, (None, None))[1]
+        if not hasattr(value, "_fields"):
+            raise ValueError(f"{section}.{field} has no named terms; cannot set {section}.{name}")
+        if term not in value._fields:
+            raise ValueError(f"unknown term {term!r} of {section}.{field}; terms are: {', '.join(value._fields)}")
+        return [(fields[field][0], name, getattr(value, term))]
     names = ["actor_lr", "critic_lr"] if (section, name) == ("td3", "lr") else [name]
     for n in names:
         if n not in fields:
@@ -158,11 +167,41 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any] | list[str]) -> Ru
         section, name, _ = _split_override(f"{key}=x")
         for attr, field, default in _resolve(section, name):
             parsed = _parse_value(key, value, default) if isinstance(value, str) else value
-            if attr == "sim" and isinstance(default, tuple) and len(parsed) != len(default):
+            if attr.startswith("sim") and isinstance(default, tuple) and len(parsed) != len(default):
                 raise ValueError(f"bad value for {key}: expected {len(default)} numbers, got {len(parsed)}")
             changes.setdefault(attr, {})[field] = parsed
-    return dataclasses.replace(cfg, **{attr: dataclasses.replace(getattr(cfg, attr), **fields)
-                                       for attr, fields in changes.items()})
+    return dataclasses.replace(cfg, **{attr: _replace(getattr(cfg, attr), fields) for attr, fields in changes.items()})
+
+
+def _replace(section, fields: dict):
+    """``dataclasses.replace`` that also sets named terms (``weights.ballistic``) and keeps
+    NamedTuple fields NamedTuples when given as plain sequences."""
+    whole, terms = {}, {}
+    for name, value in fields.items():
+        if "." in name:
+            field, term = name.split(".", 1)
+            terms.setdefault(field, {})[term] = value
+        else:
+            whole[name] = value
+    for name, value in list(whole.items()):
+        kind = type(getattr(section, name))
+        if hasattr(kind, "_fields") and not isinstance(value, kind):
+            whole[name] = _named(kind, value, name)
+    for name, changed in terms.items():
+        whole[name] = whole.get(name, getattr(section, name))._replace(**changed)
+    return dataclasses.replace(section, **whole)
+
+
+def _named(kind, value, name: str):
+    """A NamedTuple of ``kind`` from a dict of its terms or a sequence in its order."""
+    if isinstance(value, dict):
+        unknown = set(value) - set(kind._fields)
+        if unknown or len(value) != len(kind._fields):
+            raise ValueError(f"{name} must name every term of {', '.join(kind._fields)}; got {sorted(value)}")
+        return kind(**{k: float(v) for k, v in value.items()})
+    if len(value) != len(kind._fields):
+        raise ValueError(f"{name} needs {len(kind._fields)} values ({', '.join(kind._fields)}), got {len(value)}")
+    return kind(*(float(v) for v in value))
 
 
 def sweep_grid(specs: list[str]) -> list[dict[str, float]]:
@@ -197,6 +236,8 @@ def to_dict(cfg: RunConfig) -> dict:
     def plain(x):
         if dataclasses.is_dataclass(x):
             return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if hasattr(x, "_asdict"):  # named terms (reward weights) by name
+            return {k: plain(v) for k, v in x._asdict().items()}
         if isinstance(x, (tuple, list)):
             return [plain(v) for v in x]
         if hasattr(x, "tolist"):
@@ -219,7 +260,7 @@ def from_dict(data: dict) -> RunConfig:
         unknown = set(section) - known
         if unknown:
             raise ValueError(f"config section {attr!r} has unknown fields {sorted(unknown)}")
-        parts[attr] = cls(**{k: tuples(v) for k, v in section.items()})
+        parts[attr] = _replace(cls(), {k: tuples(v) for k, v in section.items()})
     return RunConfig(**parts)
 
 
