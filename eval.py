@@ -141,14 +141,14 @@ def main(argv=None):
         last = results[-1]
         jumps = list(zip(last["per_target"]["target"][:args.video], last["per_target"]["action"][:args.video]))
         try:
-            path, _ = render.render_jumps(model.load(experiment.cfg.sim), jumps,
+            path, _ = render.render_jumps(model.load(eval_cfg.sim), jumps,
                                           os.path.join(out, f"jumps_ep{last['step']}_agent{last['agent']:03d}.mp4"),
                                           params=Policy.from_state(experiment, state, last["agent"]).hparams.sim,
                                           backend=args.gl_backend)
         except (render.NoGLBackend, ValueError) as err:
             print(f"error: video: {err}", file=sys.stderr)
             return 1
-        print(f"  {path}")
+        print(f"  {path} ({len(jumps)} jump(s) replayed in MuJoCo C, captioned with the replay's RPE)")
     return 0
 
 
