@@ -5,6 +5,8 @@
   python eval.py RUN --engine both --targets random:64:0  # MJX beside MuJoCo C on 64 training targets
   python eval.py RUN --oracle --oracle-budget 10:64     # the CEM ceiling of the action space and the gap
   python eval.py RUN --video 4                          # a video of the first 4 jumps
+  python eval.py --baseline fddp --targets grid         # FDDP (ours, results/fddp_grid) beside the authors' FDDP and GRL
+  python eval.py RUN --baseline fddp --fddp-solve       # ... with RUN's GRL evaluation, solving FDDP into --out (resumable)
 
 Writes to RUN/eval (or --out): targets_ep<E>_agent<K>_<engine>.csv per evaluation, summary.json,
 report.md, figures (PNG and PDF) and videos.
@@ -20,7 +22,14 @@ import sys
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir", metavar="RUN_DIR")
+    parser.add_argument("run_dir", metavar="RUN_DIR", nargs="?", default=None,
+                        help="a training run (optional with --baseline fddp)")
+    parser.add_argument("--baseline", choices=("fddp",), default=None,
+                        help="fddp: report GRL, our FDDP and the authors' FDDP side by side")
+    parser.add_argument("--fddp-results", default=None, metavar="DIR",
+                        help="a bench/fddp.py results directory to read (default results/fddp_grid)")
+    parser.add_argument("--fddp-solve", action="store_true",
+                        help="run the FDDP solver into OUT/fddp instead (resumes; --workers processes)")
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--step", type=int, default=None, help="checkpoint (training episodes); default the latest")
     which.add_argument("--all", action="store_true", help="every saved checkpoint, with the learning curve")
@@ -44,7 +53,64 @@ def parse_args(argv=None):
     parser.add_argument("--cache-dir", default=None,
                         help="persistent XLA compilation cache (default $JUMPJAX_CACHE_DIR or ~/.cache/jumpjax/xla; 'none': off)")
     parser.add_argument("--no-progress", action="store_true")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.run_dir is None and args.baseline is None:
+        parser.error("RUN_DIR is required (unless --baseline fddp)")
+    if args.baseline is None and (args.fddp_results or args.fddp_solve):
+        parser.error("--fddp-results and --fddp-solve need --baseline fddp")
+    if args.baseline and (args.all or args.all_agents or args.oracle or args.video):
+        parser.error("--baseline fddp takes neither --all, --all-agents, --oracle nor --video")
+    if args.fddp_results and args.fddp_solve:
+        parser.error("--fddp-results and --fddp-solve exclude each other")
+    return args
+
+
+def run_fddp_baseline(args):
+    """--baseline fddp: GRL (RUN_DIR's evaluation, else the paper's), FDDP (ours) and FDDP (the
+    authors') side by side in OUT/report.md, summary.json, comparison.csv and figures."""
+    from jumpjax.evaluation import fddp_report
+
+    out = args.out or (os.path.join(args.run_dir, "eval", "fddp") if args.run_dir else fddp_report.DEFAULT_OUT)
+    try:
+        if args.workers < 1:
+            raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        results_dir = args.fddp_results or fddp_report.DEFAULT_RESULTS
+        if args.fddp_solve:
+            results_dir = fddp_report.solve_targets(args.targets, os.path.join(out, "fddp"), args.workers)
+        fddp = fddp_report.load_results(results_dir, args.targets)
+        try:
+            authors = fddp_report.authors_method()
+        except (FileNotFoundError, ValueError) as err:
+            print(f"warning: the authors' per-target FDDP results: {err}; quoting §8", file=sys.stderr)
+            authors = None
+        if args.run_dir:
+            import jax
+
+            jax.config.update("jax_enable_x64", True)
+            from jumpjax.jump.config import ACCURATE_SOLVER
+            from jumpjax.runs import xla_cache
+
+            xla_cache.enable(args.cache_dir)
+            sim_changes = [f"sim.{item}" for item in args.sim]
+            if args.accurate:
+                sim_changes = [f"sim.{name}={value}" for name, value in ACCURATE_SOLVER.items()] + sim_changes
+            engine = "mujoco" if args.engine == "mujoco" else "mjx"
+            grl, _ = fddp_report.evaluate_grl(args.run_dir, fddp["ours"]["target"], fddp["ours"]["index"], args.step,
+                                              args.agent, engine, sim_changes, args.workers)
+        else:
+            try:
+                grl = fddp_report.paper_grl_method()
+            except (FileNotFoundError, ValueError) as err:
+                print(f"warning: the paper's GRL results: {err}", file=sys.stderr)
+                grl = None
+        comparison = fddp_report.build_comparison(fddp["ours"], authors, grl, fddp["ours_com"], fddp["info"])
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    written = fddp_report.write_report(comparison, out)
+    print(fddp_report.format_markdown(comparison))
+    print("\n".join(["wrote:"] + [f"  {p}" for p in written]))
+    return 0
 
 
 def _budget(text):
@@ -59,6 +125,8 @@ def _budget(text):
 
 def main(argv=None):
     args = parse_args(argv)
+    if args.baseline == "fddp":
+        return run_fddp_baseline(args)
     import jax
 
     jax.config.update("jax_enable_x64", True)

@@ -55,6 +55,19 @@ def select_targets(spec, every=1, cfg=None):
     return indices, targets[indices]
 
 
+def repair_tail(path):
+    """Drops a last line cut short by an interrupted write (no final newline), so that a resumed
+    run appends whole rows; returns whether it did. That target is simply evaluated again."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    with path.open("rb+") as file:
+        data = file.read()
+        if data.endswith(b"\n"):
+            return False
+        file.truncate(data.rfind(b"\n") + 1)
+    return True
+
+
 def read_rows(path):
     """Rows of an existing per-target CSV, as dicts of floats (booleans as 0/1)."""
     if not path.is_file():
@@ -90,6 +103,8 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
     if job_options.get("keep_references"):
         (out / "references").mkdir(exist_ok=True)
     path = out / "targets.csv"
+    if repair_tail(path):
+        print(f"{path}: dropped a row cut short by an interrupted write", file=sys.stderr)
     wanted = dict(zip(indices.tolist(), targets))
     done = {}
     for row in read_rows(path):
@@ -100,21 +115,23 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
             done[index] = row
     order = [indices[k] for k in evaluation_order(len(indices))]
     jobs = [(int(i), wanted[int(i)], job_options) for i in order if int(i) not in done]
-    if jobs and path.is_file():
+    if jobs and path.is_file() and path.stat().st_size:
         with path.open() as file:
             header = file.readline().strip().split(",")
         if header != list(fddp.RESULT_FIELDS):
             raise ValueError(f"{path} has other columns than this version writes; use another --out")
     start = time.perf_counter()
-    new_file = not path.is_file()
+    new_file = not path.is_file() or not path.stat().st_size
     with path.open("a", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=fddp.RESULT_FIELDS)
         if new_file:
             writer.writeheader()
         bar = tqdm(total=len(indices), initial=len(done), desc="FDDP", unit="target", dynamic_ncols=True)
-        pool = multiprocessing.get_context("spawn").Pool(workers, initializer=fddp.init_worker)
+        pool = None  # no process is started when nothing is left to evaluate
+        if jobs:
+            pool = multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)), initializer=fddp.init_worker)
         try:
-            for result in pool.imap_unordered(fddp.evaluate_job, jobs):
+            for result in pool.imap_unordered(fddp.evaluate_job, jobs) if pool else ():
                 row = result
                 if job_options.get("keep_references"):
                     row, references = result
@@ -130,8 +147,9 @@ def run(indices, targets, out, workers, job_options, max_minutes=None):
                     bar.write(f"--max-minutes {max_minutes} reached: stopping with {len(done)} targets done")
                     break
         finally:
-            pool.terminate()
-            pool.join()
+            if pool:
+                pool.terminate()
+                pool.join()
             bar.close()
     positions = [k for k, i in enumerate(indices.tolist()) if i in done]
     return [done[int(indices[k])] for k in positions], np.array(positions, dtype=int), time.perf_counter() - start
@@ -429,7 +447,16 @@ def main(argv=None):
                                  "stop_threshold": options["stop_threshold"]})
     except ValueError as error:
         sys.exit(f"error: {error}")
-    rows, positions, wall_clock = run(indices, targets, out, args.workers, options, args.max_minutes)
+    session_start = time.perf_counter()
+    try:
+        rows, positions, wall_clock = run(indices, targets, out, args.workers, options, args.max_minutes)
+    except ValueError as error:  # an OUT/targets.csv of another target set or version
+        sys.exit(f"error: {error}")
+    except KeyboardInterrupt:  # the finished targets are in OUT/targets.csv; count this session's time
+        log_session(out, time.perf_counter() - session_start, args)
+        print(f"\ninterrupted: {len(read_rows(out / 'targets.csv'))} of {len(indices)} targets saved in "
+              f"{out / 'targets.csv'}; the same command resumes", file=sys.stderr)
+        sys.exit(130)
     if not rows:
         sys.exit("no target evaluated")
     wall_clock = log_session(out, wall_clock, args)

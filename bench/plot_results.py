@@ -1,6 +1,8 @@
-"""Learning curves of the recorded runs in results/ beside the paper's (figures.learning_curve).
+"""Learning curves of the recorded runs in results/ beside the paper's (figures.learning_curve),
+with the FDDP levels: the authors' and ours (bench/fddp.py's summary.json, foot metric).
 
   python bench/plot_results.py --out results/learning_curve
+  python bench/plot_results.py --fddp results/fddp_grid_fast/summary.json   # another FDDP run's level
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import csv
 import glob
 import os
 
-from jumpjax.evaluation import figures
+from jumpjax.evaluation import fddp_report, figures
 
 RUNS = {
     "H100, batch 5000": ["results/h100_paper_b5000/metrics.csv"],
@@ -29,9 +31,16 @@ def evaluations(path):
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="results/learning_curve")
+    parser.add_argument("--fddp", default="results/fddp_grid/summary.json",
+                        help="our FDDP's bench/fddp.py summary.json ('none': leave our level out)")
     args = parser.parse_args()
     runs = {name: [evaluations(p) for p in paths] for name, paths in RUNS.items() if paths and all(map(os.path.exists, paths))}
-    print("\n".join(map(str, figures.learning_curve(runs, args.out))))
+    fddp = None
+    if args.fddp != "none":
+        if not os.path.exists(args.fddp):
+            parser.error(f"--fddp {args.fddp} not found (run bench/fddp.py, or pass --fddp none)")
+        fddp = {"FDDP (ours, MuJoCo C)": fddp_report.fddp_level(args.fddp)}
+    print("\n".join(map(str, figures.learning_curve(runs, args.out, fddp=fddp))))
 
 
 if __name__ == "__main__":

@@ -48,7 +48,11 @@ def _stack_seeds(name, seeds):
     return episodes, np.asarray(values)
 
 
-def learning_curve(runs, out_path, paper=True):
+AUTHORS_FDDP = {"front_mean_rpe": FDDP_FRONT_RPE, "back_mean_rpe": FDDP_BACK_RPE, "n_feasible": FDDP_N_FEASIBLE}
+_FDDP_COLOURS = ("tab:purple", "tab:brown", "tab:olive", "tab:cyan")
+
+
+def learning_curve(runs, out_path, paper=True, fddp=None):
     """Front/back mean RPE and feasible-target count vs training episodes.
 
     runs maps a name to a list of seeds, each (episodes, front_rpe [%], back_rpe [%],
@@ -56,7 +60,9 @@ def learning_curve(runs, out_path, paper=True):
     mean with a min-max band. Left panel: front (solid) and back (dashed) RPE, with the FDDP
     levels; right panel: the number of test targets with RPE <= 10 %, with FDDP's. With paper
     True the paper's default-network curve (``paper_results.paper_curve``) is added in black when
-    its data directory is available, else the legend says it was not found.
+    its data directory is available, else the legend says it was not found. The authors' FDDP
+    levels are drawn in grey; ``fddp`` maps a label (e.g. "FDDP (ours)") to further levels
+    {front_mean_rpe, back_mean_rpe, n_feasible}, drawn in colour (front dotted, back dash-dotted).
     """
     fig = Figure(figsize=(11, 4.2))
     ax_rpe, ax_feasible = fig.subplots(1, 2)
@@ -80,15 +86,21 @@ def learning_curve(runs, out_path, paper=True):
             ax_rpe.plot(curve["episodes"], curve["back_mean_rpe"], "k--", marker="s", markersize=3)
             ax_feasible.plot(curve["episodes"], curve["n_feasible"], "k-", marker="s", markersize=3)
             handles.append(Line2D([], [], color="k", marker="s", markersize=3, label="paper (GRL, 256)"))
-    ax_rpe.axhline(FDDP_FRONT_RPE, color="grey", linestyle=":")
-    ax_rpe.axhline(FDDP_BACK_RPE, color="grey", linestyle="-.")
-    ax_feasible.axhline(FDDP_N_FEASIBLE, color="grey", linestyle=":")
     handles += [
         Line2D([], [], color="grey", linestyle="-", label="front (solid)"),
         Line2D([], [], color="grey", linestyle="--", label="back (dashed)"),
-        Line2D([], [], color="grey", linestyle=":", label=f"FDDP front {FDDP_FRONT_RPE} % / {FDDP_N_FEASIBLE} feasible"),
-        Line2D([], [], color="grey", linestyle="-.", label=f"FDDP back {FDDP_BACK_RPE} %"),
     ]
+    levels = [("FDDP (the authors')", AUTHORS_FDDP, "grey")]
+    levels += [(label, level, colour) for (label, level), colour in zip((fddp or {}).items(), _FDDP_COLOURS)]
+    for label, level, colour in levels:
+        ax_rpe.axhline(level["front_mean_rpe"], color=colour, linestyle=":")
+        ax_rpe.axhline(level["back_mean_rpe"], color=colour, linestyle="-.")
+        ax_feasible.axhline(level["n_feasible"], color=colour, linestyle=":")
+        handles += [
+            Line2D([], [], color=colour, linestyle=":",
+                   label=f"{label}: front {level['front_mean_rpe']:.1f} % / {level['n_feasible']:.0f} feasible"),
+            Line2D([], [], color=colour, linestyle="-.", label=f"{label}: back {level['back_mean_rpe']:.1f} %"),
+        ]
     ax_rpe.set(xlabel="training episodes", ylabel="mean RPE [%]", title="mean RPE (front / back)")
     ax_feasible.set(xlabel="training episodes", ylabel="test targets", title=f"RPE <= {FEASIBLE_RPE:.0%} (of 726)")
     for ax in (ax_rpe, ax_feasible):
