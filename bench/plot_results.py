@@ -24,8 +24,11 @@ RUNS = {
 
 def evaluations(path):
     """(episodes, front, back, n_feasible) at the rows of metrics.csv that hold an evaluation."""
-    rows = [r for r in csv.DictReader(open(path)) if r["eval_front_rpe"]]
-    return tuple([float(r[k]) for r in rows] for k in ("episodes", "eval_front_rpe", "eval_back_rpe", "eval_n_feasible"))
+    rows = list(csv.DictReader(open(path)))
+    # eval_<summary key> since the logger seam; runs recorded before it wrote eval_front_rpe, ...
+    names = ("eval_front_mean_rpe", "eval_back_mean_rpe") if "eval_front_mean_rpe" in rows[0] else ("eval_front_rpe", "eval_back_rpe")
+    rows = [r for r in rows if r[names[0]]]
+    return tuple([float(r[k]) for r in rows] for k in ("episodes", *names, "eval_n_feasible"))
 
 
 def main():

@@ -79,9 +79,9 @@ def test_ballistic_check():
     # launched at 45 deg with speed v: range v^2/g on the same height
     v = np.sqrt(0.5 * 9.81)
     cd_lo = v * np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4)])
-    ok, cost = reward.ballistic_check(np, c_lo, cd_lo, target)
+    ok, cost = reward.ballistic_check(np, c_lo, cd_lo, target, 9.81)
     assert ok and cost == pytest.approx(0.0, abs=1e-12)
-    ok, cost = reward.ballistic_check(np, c_lo, cd_lo, np.array([0.2, 0.1, 0.3]))
+    ok, cost = reward.ballistic_check(np, c_lo, cd_lo, np.array([0.2, 0.1, 0.3]), 9.81)
     assert ok and cost == pytest.approx(np.hypot(0.3, 0.1), abs=1e-12)
-    ok, cost = reward.ballistic_check(np, c_lo, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.9]))
+    ok, cost = reward.ballistic_check(np, c_lo, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.9]), 9.81)
     assert not ok and cost == reward.BALLISTIC_ABORT_COST  # apex at 0.35 < 0.9

@@ -55,6 +55,9 @@ def test_robot_constants_of_the_model():
     np.testing.assert_array_equal([m.joint(j).range for j in model.LEG_JOINTS], JOINT_RANGE)
     assert m.body_subtreemass[m.body("fake_link1").id] == pytest.approx(1.49588, abs=1e-5)
     assert m.geom_size[m.geom("foot").id, 0] == 0.016 and m.opt.timestep == DT
+    from jumpjax.robot import description  # the episode's period and g are the MJCF's
+    assert description.DT == DT and description.GRAVITY == GRAVITY
+    np.testing.assert_array_equal(m.opt.gravity, [0.0, 0.0, -GRAVITY])
     np.testing.assert_array_equal(m.actuator_ctrlrange, [[-8, 8]] * 3)
     np.testing.assert_array_equal(m.pair_friction[:, :2], 1.0)  # Gazebo's mu1 = mu2 = 1
     np.testing.assert_array_equal(controller.SOFT_LIMITS, [[-1.25, 2.43], [-1.45, 1.45], [-6.4577, 6.4577]])
@@ -244,18 +247,22 @@ def test_friction_cone_is_isotropic():
 
 
 # ---- the authors' jumps ---------------------------------------------------------------------
-def test_replay_of_the_authors_100k_jumps_lands_near_gazebo():
-    """MJX with the default (accurate) settings on 80 grid targets: every ballistic abort of the
-    authors' run aborts here, no other jump does, and the landing gap to Gazebo stays small.
+@pytest.mark.parametrize("mode", ["accurate", "fast"])
+def test_replay_of_the_authors_100k_jumps_lands_near_gazebo(mode):
+    """MJX with the accurate settings, and with the fast training settings, on 80 grid targets:
+    every ballistic abort of the authors' run aborts here, no other jump does, and the landing
+    gap to Gazebo stays small.
 
     Measured on the whole grid (bench/replay_reference.py, BENCHMARKS.md): median 3.0 cm; the
-    pyramidal cone, the top-anchored platform and the closed-form IK together gave 4.0 cm.
+    pyramidal cone, the top-anchored platform and the closed-form IK together gave 4.0 cm. With
+    one Newton iteration (the old fast mode) the median on every 2nd target is 5.0 cm.
     """
     reference = reference_replay.load(100_000)
     aborted = reference_replay.gazebo_aborted(reference["c_end"])
     subset = np.sort(np.r_[np.nonzero(aborted)[0][::4], np.nonzero(~aborted)[0][::10]])
     assert len(subset) >= 60
-    ours = reference_replay.run(reference, "mjx", SimConfig(), SimParams.default(np.float64), subset)
+    cfg = SimConfig().accurate() if mode == "accurate" else SimConfig().fast()
+    ours = reference_replay.run(reference, "mjx", cfg, SimParams.default(np.float64), subset)
     result = reference_replay.compare(reference, ours, subset)
     np.testing.assert_array_equal(ours["aborted"], aborted[subset])
     assert result["gap_median_cm"] < 3.5, result

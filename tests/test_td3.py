@@ -2,6 +2,7 @@
 re-implementation on tiny networks, policy delay, target computations,
 output bounds, vmap over seeds/hparams, and config validation."""
 
+import dataclasses
 import functools
 
 import jax
@@ -19,15 +20,19 @@ SINGLE = td3.TD3Config(hidden=HIDDEN, critic="single")
 TWIN = td3.TD3Config(hidden=HIDDEN, critic="twin")
 
 # Compiling (rather than dispatching op by op) and caching keeps the file fast on CPU.
-update = jax.jit(td3.update)
-td_target = jax.jit(td3.td_target)
-_init = jax.jit(td3.init)
+OBS_DIM, ACT_DIM = 6, 5  # the GRL task's sizes: (c0, c_tg) -> 5 numbers
+
+# Compiling (rather than dispatching op by op) and caching keeps the file fast on CPU; the
+# TD3Config is a static argument, like every static config section.
+update = jax.jit(td3.update, static_argnums=3)
+td_target = jax.jit(td3.td_target, static_argnums=3)
+_init = jax.jit(td3.init, static_argnums=(1, 2, 3))
 
 
 @functools.cache
 def fresh_state(cfg, seed):
     """Initial state for SINGLE or TWIN (policy_delay does not affect init)."""
-    return _init(jax.random.key(seed), cfg)
+    return _init(jax.random.key(seed), cfg, OBS_DIM, ACT_DIM)
 
 
 def random_obs(seed, n):
@@ -124,14 +129,14 @@ def np_batch(batch):
 
 
 def test_param_shapes_follow_reference_architecture():
-    state = jax.eval_shape(td3.init, jax.random.key(0), td3.TD3Config(critic="twin"))  # L = 256
+    state = jax.eval_shape(lambda k: td3.init(k, td3.TD3Config(critic="twin"), OBS_DIM, ACT_DIM), jax.random.key(0))  # L = 256
     actor = state.actor_params["params"]
     assert [actor[f"Dense_{i}"]["kernel"].shape for i in range(4)] == [(6, 256), (256, 512), (512, 256), (256, 5)]
     critic = state.critic_params["params"]
     assert [critic[f"Dense_{i}"]["kernel"].shape for i in range(4)] == [
         (2, 11, 256), (2, 256, 512), (2, 512, 256), (2, 256, 1)
     ]
-    single = jax.eval_shape(td3.init, jax.random.key(0), td3.TD3Config(hidden=128))
+    single = jax.eval_shape(lambda k: td3.init(k, td3.TD3Config(hidden=128), OBS_DIM, ACT_DIM), jax.random.key(0))
     assert single.critic_params["params"]["Dense_0"]["kernel"].shape == (1, 11, 128)
 
 
@@ -188,7 +193,7 @@ def test_single_step_episodes_regress_onto_reward():
 
 
 def test_actor_loss_adam_step_and_soft_update_match_numpy():
-    cfg = SINGLE.replace(policy_delay=1)
+    cfg = dataclasses.replace(SINGLE, policy_delay=1)
     hp = td3.TD3Hparams(actor_lr=1e-3, critic_lr=1e-3, tau=0.1)
     state = fresh_state(SINGLE, 3)
     batch = make_batch(4, done=1.0)
@@ -364,7 +369,7 @@ def test_vmap_over_seeds_and_hparams_matches_separate_runs():
     def init_and_train(seed, batch, key, hp):
         """Two updates in a scan, as a trainer would; the second includes the actor step."""
         train_step = lambda state, k: td3.update(state, batch, k, TWIN, hp)
-        return jax.lax.scan(train_step, td3.init(jax.random.key(seed), TWIN), jax.random.split(key, 2))
+        return jax.lax.scan(train_step, td3.init(jax.random.key(seed), TWIN, OBS_DIM, ACT_DIM), jax.random.split(key, 2))
 
     vmapped_state, vmapped_metrics = jax.jit(jax.vmap(init_and_train))(
         jnp.array(seeds), stack(batches), stack(step_keys), stack(sweep)
@@ -394,8 +399,7 @@ def test_vmap_over_seeds_and_hparams_matches_separate_runs():
         ({"hidden": 2.5}, "hidden"),
         ({"batch_size": -1}, "batch_size"),
         ({"policy_delay": 0}, "policy_delay"),
-        ({"obs_dim": 0}, "obs_dim"),
-        ({"act_dim": True}, "act_dim"),
+        ({"policy_delay": True}, "policy_delay"),
         ({"twin_grad_clip": 0.0}, "twin_grad_clip"),
         ({"twin_grad_clip": "5"}, "twin_grad_clip"),
     ],
@@ -407,6 +411,7 @@ def test_invalid_config_raises(kwargs, message):
 
 def test_valid_config_is_static_and_hashable():
     cfg = td3.TD3Config(hidden=128, critic="twin", twin_grad_clip=None)
-    assert jax.tree.leaves(cfg) == []
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.hidden = 64
     assert hash(cfg) == hash(td3.TD3Config(hidden=128, critic="twin", twin_grad_clip=None))
     assert cfg != td3.TD3Config(hidden=128, critic="single")

@@ -1,5 +1,6 @@
 """The GRL training loop: exploration schedule, target stream, learning, resume, sweeps, CLI."""
 
+import csv
 import json
 import os
 import subprocess
@@ -12,7 +13,8 @@ import pytest
 
 import train as train_cli
 from jumpjax.agents import td3
-from jumpjax.grl import trainer
+from jumpjax.grl import run_logs, trainer
+from jumpjax.jump import reward
 from jumpjax.runs import checkpoint
 from jumpjax.grl.experiment import Experiment
 from jumpjax.runs.run_config import make_config, sweep_grid
@@ -44,7 +46,7 @@ def test_uniform_warm_up_then_actor_plus_gaussian_noise():
     hp = trainer.make_hparams(cfg)
     obs = trainer.observe(cfg, jnp.asarray(cfg.sim.c0), jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (4000, 1)))
     index = jnp.arange(4000)
-    actors = [td3.init(jax.random.PRNGKey(s), cfg.td3).actor_params for s in (0, 1)]
+    actors = [td3.init(jax.random.PRNGKey(s), cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM).actor_params for s in (0, 1)]
     key = jax.random.PRNGKey(5)
     a0, a1 = (np.asarray(trainer.choose_actions(key, p, index, cfg, hp, obs)) for p in actors)
     np.testing.assert_array_equal(a0[:2000], a1[:2000])
@@ -94,6 +96,13 @@ def _run(tmp_path, name, preset="tiny", overrides=(), seeds=(0,), sweep=(), stop
     return experiment, result
 
 
+@pytest.mark.parametrize("previous, boundary, due", [(0, 48, False), (48, 100, True), (100, 150, False),
+                                                    (150, 200, True), (200, 220, True), (220, 230, True)])
+def test_cadence_every_multiple_every_mark_and_the_end(previous, boundary, due):
+    # every 100 episodes, at the mark 220, and at the end 230
+    assert run_logs.due(previous, boundary, 100, marks={220}, end=230) is due
+
+
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("runs"), "full")
@@ -104,8 +113,14 @@ def test_run_directory_contents(full_run):
     config = json.load(open(os.path.join(experiment.run_dir, "config.json")))
     assert {"jax", "mujoco", "mjx", "jumpjax", "device"} <= set(config["environment"])
     agent_dir = os.path.join(experiment.run_dir, "agent_000")
-    rows = open(os.path.join(agent_dir, "metrics.csv")).read().strip().splitlines()
-    assert len(rows) == 1 + 144 // 48
+    rows = list(csv.DictReader(open(os.path.join(agent_dir, "metrics.csv"))))
+    assert len(rows) == 144 // 48
+    # the columns are the logs' keys: every weighted cost term, and the evaluation's summary
+    assert {f"cost_{name}" for name in reward.COST_NAMES} | {"landing", "eval_front_mean_rpe", "eval_n_feasible"} <= set(rows[0])
+    for row in rows:  # reward = max(0, R_lt - sum of the weighted terms), so on means: L - P <= reward <= L
+        landing, penalty = float(row["landing"]), sum(float(row[f"cost_{n}"]) for n in reward.COST_NAMES)
+        assert landing - penalty - 1e-6 <= float(row["reward"]) <= landing + 1e-6
+        assert float(row["cost_no_touchdown"]) == pytest.approx(10.0 * 100.0 * (1 - float(row["touchdown"])), rel=1e-5)
     assert checkpoint.steps(os.path.join(agent_dir, "checkpoints")) == [48, 96, 144]
     assert any(f.startswith("events") for f in os.listdir(os.path.join(agent_dir, "tensorboard")))
     assert result["episodes"] == 144 and result["compile_s"] > 0

@@ -11,6 +11,7 @@ over that axis, so both modes share one code path.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 import flax.linen as nn
@@ -25,10 +26,11 @@ Batch = dict[str, jax.Array]
 CRITIC_MODES = ("single", "twin")
 
 
-@struct.dataclass
+@dataclasses.dataclass(frozen=True)
 class TD3Config:
-    """Static agent settings; hashable, and a leaf-free pytree so it can be
-    passed to jitted functions as an ordinary argument.
+    """Static agent settings (hashable: a static argument of jitted functions, like every
+    static config section). The observation and action sizes are the task's, not the agent's:
+    ``init`` takes them, and the networks read them off their parameters.
 
     critic: ``single`` is the reference default (one Q network regressed onto
     the reward, no target smoothing, no gradient clipping); ``twin`` is TD3
@@ -37,16 +39,14 @@ class TD3Config:
     batch_size is the number of replay transitions the trainer samples per update.
     """
 
-    hidden: int = struct.field(pytree_node=False, default=256)
-    critic: Literal["single", "twin"] = struct.field(pytree_node=False, default="single")
-    batch_size: int = struct.field(pytree_node=False, default=256)
-    policy_delay: int = struct.field(pytree_node=False, default=2)
-    obs_dim: int = struct.field(pytree_node=False, default=6)
-    act_dim: int = struct.field(pytree_node=False, default=5)
-    twin_grad_clip: float | None = struct.field(pytree_node=False, default=5.0)
+    hidden: int = 256
+    critic: Literal["single", "twin"] = "single"
+    batch_size: int = 256
+    policy_delay: int = 2
+    twin_grad_clip: float | None = 5.0
 
     def __post_init__(self):
-        for name in ("hidden", "batch_size", "policy_delay", "obs_dim", "act_dim"):
+        for name in ("hidden", "batch_size", "policy_delay"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"TD3Config.{name} must be a positive int, got {value!r}")
@@ -162,12 +162,12 @@ def _descend(tx, grads, opt_state, params, lr):
     return params, opt_state
 
 
-def init(key: jax.Array, cfg: TD3Config) -> TD3State:
+def init(key: jax.Array, cfg: TD3Config, obs_dim: int, act_dim: int) -> TD3State:
     """Fresh agent; target networks start as copies of the online networks."""
     actor_key, critic_key = jax.random.split(key)
-    obs = jnp.zeros((cfg.obs_dim,))
-    action = jnp.zeros((cfg.act_dim,))
-    actor_params = Actor(cfg.hidden, cfg.act_dim).init(actor_key, obs)
+    obs = jnp.zeros((obs_dim,))
+    action = jnp.zeros((act_dim,))
+    actor_params = Actor(cfg.hidden, act_dim).init(actor_key, obs)
     critic_keys = jax.random.split(critic_key, cfg.num_critics)
     critic_params = jax.vmap(Critic(cfg.hidden).init, in_axes=(0, None, None))(critic_keys, obs, action)
     # jnp.array copies, so online and target never share a buffer (safe to donate).
@@ -186,7 +186,12 @@ def init(key: jax.Array, cfg: TD3Config) -> TD3State:
 
 def policy(actor_params: Params, obs: jax.Array, cfg: TD3Config) -> jax.Array:
     """Deterministic action for ``obs`` of shape (..., obs_dim)."""
-    return Actor(cfg.hidden, cfg.act_dim).apply(actor_params, obs)
+    return Actor(cfg.hidden, action_size(actor_params)).apply(actor_params, obs)
+
+
+def action_size(actor_params: Params) -> int:
+    """The actor's output size, from its last layer (a static shape)."""
+    return actor_params["params"]["Dense_3"]["bias"].shape[-1]
 
 
 def explore_action(key, actor_params: Params, obs: jax.Array, noise_std, cfg: TD3Config) -> jax.Array:

@@ -40,8 +40,8 @@ from jumpjax.jump import controller, episode
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.task.metrics import rpe as com_rpe
 from jumpjax.jump.model import MJCF_PATH, load
+from jumpjax.robot.description import DT  # the optimal-control step equals the simulator's
 
-DT = 0.001  # integration step of the optimal-control problem, equal to the simulator's [s]
 THRUST_TIME = 0.3  # fixed thrust duration (301 knots) [s]
 LANDED_TIME = 0.6  # landed phase after the impulse (601 knots) [s]
 APEX_CLEARANCE = 0.1  # apex offset normal to the jump line [m]

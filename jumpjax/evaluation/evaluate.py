@@ -25,6 +25,7 @@ from jumpjax.jump import mujoco_c, planner
 from jumpjax.evaluation.policy import Policy
 from jumpjax.jump.reward import COST_NAMES
 from jumpjax.jump.simulator import Simulator
+from jumpjax.jump.inputs import check_targets
 
 ENGINES = ("mjx", "mujoco")
 ENGINE_NAMES = {"mjx": "MJX", "mujoco": "MuJoCo C"}
@@ -59,9 +60,7 @@ def evaluate_policy(policy: Policy, targets, engine: str = "mjx", workers: int =
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
-    targets = np.asarray(targets, dtype=np.float64)
-    if targets.ndim != 2 or targets.shape[1] != 3:
-        raise ValueError(f"targets must have shape (N, 3), got {targets.shape}")
+    targets = check_targets(np.asarray(targets, dtype=np.float64))
     start = time.perf_counter()
     actions = np.asarray(policy.act(targets))
     if engine == "mjx":

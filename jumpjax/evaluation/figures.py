@@ -17,6 +17,7 @@ from matplotlib.patches import Circle
 from jumpjax.evaluation import paper_results
 from jumpjax.task.metrics import FEASIBLE_RPE
 from jumpjax.task.targets import TEST_RADII, TRAINING_R_MAX
+from jumpjax.jump.inputs import check_targets
 
 # FDDP baseline over the 726 test targets (reference-implementation.md §8, recomputed from the
 # authors' test_optim.csv with the §6 masks; the paper gives 16.5 / 52 and 165).
@@ -118,9 +119,9 @@ def feasible_columns(targets, rpe, threshold=FEASIBLE_RPE, decimals=6):
     feasible). Returns xy (M, 2), n_feasible (M,) and n_heights (M,) (distinct heights, 6 on
     the test grid), columns sorted by (x, y).
     """
-    targets, rpe = np.asarray(targets, dtype=float), np.asarray(rpe, dtype=float)
-    if targets.ndim != 2 or targets.shape[1] != 3 or rpe.shape != targets.shape[:1]:
-        raise ValueError(f"expected targets (N, 3) and rpe (N,), got {targets.shape} and {rpe.shape}")
+    targets, rpe = check_targets(np.asarray(targets, dtype=float)), np.asarray(rpe, dtype=float)
+    if rpe.shape != targets.shape[:1]:
+        raise ValueError(f"expected rpe (N,) for targets (N, 3), got {rpe.shape} for {targets.shape}")
     keys = np.round(targets, decimals) + 0.0  # + 0.0 turns -0.0 into 0.0
     points, point_of = np.unique(keys, axis=0, return_inverse=True)
     worst = np.full(len(points), -np.inf)

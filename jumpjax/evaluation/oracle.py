@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jumpjax.task.metrics import rpe
+from jumpjax.jump.inputs import check_targets
 
 
 @functools.partial(jax.jit, static_argnames="population")
@@ -52,9 +53,7 @@ def cem_oracle(rollout_fn, targets, key, iterations=10, population=64, elites=8,
     jump, rpe (N,), history (iterations, N) best-ever RPE after each iteration, and budget, the
     episodes spent per target.
     """
-    targets = np.asarray(targets, dtype=np.float64)
-    if targets.ndim != 2 or targets.shape[1] != 3:
-        raise ValueError(f"targets must have shape (N, 3), got {targets.shape}")
+    targets = check_targets(np.asarray(targets, dtype=np.float64))
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     if not 1 <= elites <= population:

@@ -18,7 +18,7 @@ import numpy as np
 from jumpjax.task.metrics import rpe, summarize
 
 PAPER_RESULTS_ENV_VAR = "JUMPJAX_PAPER_RESULTS"
-PAPER_RESULTS_DIR = Path(__file__).resolve().parents[2] / "shared" / "reference" / "paper-results"
+PAPER_RESULTS_DIR = Path(__file__).resolve().parents[3] / "shared" / "reference" / "paper-results"
 
 GRL_HEADER = "state,action,next_state,reward,done"
 FDDP_HEADER = "test_nr,n_iter,target,error_log,landing_position,elapsed_time"

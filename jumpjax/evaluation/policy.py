@@ -23,6 +23,7 @@ from jumpjax.grl import observation, trainer
 from jumpjax.jump import episode, model, planner
 from jumpjax.runs.run_config import RunConfig
 from jumpjax.runs.run_dir import RunDir
+from jumpjax.jump.inputs import check_targets
 
 
 _act = jax.jit(observation.greedy_actions, static_argnums=0)  # the trainer's deterministic action
@@ -80,13 +81,11 @@ class Policy:
     @staticmethod
     def untrained(cfg: RunConfig, seed: int = 0) -> "Policy":
         """A freshly initialised actor (for timing and tests: the cost does not depend on weights)."""
-        return Policy(cfg, td3.init(jax.random.PRNGKey(seed), cfg.td3).actor_params, trainer.make_hparams(cfg))
+        return Policy(cfg, td3.init(jax.random.PRNGKey(seed), cfg.td3, observation.OBS_DIM, observation.ACT_DIM).actor_params, trainer.make_hparams(cfg))
 
     def act(self, targets):
         """Actions in [-1, 1]^5, float32: (5,) for a target (3,), (N, 5) for targets (N, 3)."""
-        targets = jnp.asarray(targets, dtype=jnp.result_type(float))
-        if targets.shape[-1:] != (3,) or targets.ndim > 2:
-            raise ValueError(f"targets must have shape (3,) or (N, 3), got {targets.shape}")
+        targets = check_targets(jnp.asarray(targets, dtype=jnp.result_type(float)), allow_single=True)
         return _act(self.cfg, self.actor_params, targets)
 
     def plan(self, target) -> dict:

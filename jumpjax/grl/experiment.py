@@ -8,7 +8,6 @@ logs (CSV, TensorBoard, a progress bar) and saves per-agent checkpoints.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import platform
@@ -19,17 +18,15 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
-from tqdm.auto import tqdm
 
 from jumpjax import __version__
-from jumpjax.grl import trainer
+from jumpjax.grl import run_logs, trainer
 from jumpjax.runs import checkpoint
 from jumpjax.runs.run_config import RunConfig, apply_overrides
 from jumpjax.runs.run_dir import Agent, RunDir
 from jumpjax.jump.simulator import Simulator
 from jumpjax.task.targets import load_targets
 
-EVAL_FIELDS = ("eval_front_rpe", "eval_back_rpe", "eval_n_feasible", "eval_mean_rpe", "eval_median_rpe")
 
 
 def environment() -> dict:
@@ -112,49 +109,13 @@ class Experiment:
         total = self.cfg.train.episodes
         return sorted({m for m in self.cfg.train.checkpoint_episodes if m <= total} | {total})
 
-    # ---- logs ---------------------------------------------------------------------------
-    def _open_logs(self, start: int):
-        from tensorboardX import SummaryWriter
-
-        self._csv, self._tb = [], []
-        for i in range(len(self.agents)):
-            directory = self.run.agent_dir(i)
-            os.makedirs(directory, exist_ok=True)
-            path = os.path.join(directory, "metrics.csv")
-            rows = []
-            if os.path.exists(path):  # keep the rows up to the resumed checkpoint
-                with open(path) as f:
-                    rows = [r for r in csv.DictReader(f) if int(r["episodes"]) <= start]
-            self._csv.append((path, rows))
-            self._tb.append(SummaryWriter(os.path.join(directory, "tensorboard"), purge_step=start + 1))
-
-    def _log(self, episodes: int, wall: float, logs: dict, evals: dict | None):
-        """One CSV row and TensorBoard scalars per agent; the columns are the logs' keys."""
-        for i, (path, rows) in enumerate(self._csv):
-            row = {"episodes": episodes, "wall_s": round(wall, 3)}
-            row.update({k: float(np.asarray(v[i])) for k, v in logs.items()})
-            if evals is not None:
-                row.update(eval_front_rpe=float(evals["front_mean_rpe"][i]), eval_back_rpe=float(evals["back_mean_rpe"][i]),
-                           eval_n_feasible=int(evals["n_feasible"][i]), eval_mean_rpe=float(evals["mean_rpe"][i]),
-                           eval_median_rpe=float(evals["median_rpe"][i]))
-            rows.append(row)
-            fields = list(dict.fromkeys(["episodes", "wall_s", *logs, *EVAL_FIELDS, *(k for r in rows for k in r)]))
-            with open(path, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=fields, restval="")
-                writer.writeheader()
-                writer.writerows(rows)
-            for k, v in row.items():
-                if k != "episodes" and isinstance(v, (int, float)) and np.isfinite(v):
-                    self._tb[i].add_scalar(k if k.startswith("eval") else f"train/{k}", v, episodes)
-            self._tb[i].flush()
-
-    def _close_logs(self):
-        for tb in self._tb:
-            tb.close()
-
     # ---- the loop -----------------------------------------------------------------------
-    def train(self, resume: bool = False, stop_after: int | None = None, progress: bool = True) -> dict:
-        """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation."""
+    def train(self, resume: bool = False, stop_after: int | None = None, progress: bool = True,
+              loggers: list | None = None) -> dict:
+        """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation.
+
+        Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line).
+        """
         tc = self.cfg.train
         start = self.latest_checkpoint() if resume else 0
         state = self.restore(start) if resume else self.initial_state()
@@ -164,10 +125,11 @@ class Experiment:
         evaluate = self._eval.lower(state.agent.actor_params, self.hparams).compile()
         compile_s = time.perf_counter() - t
         milestones = set(self._milestone_steps())
-        self._open_logs(start)
-        bar = tqdm(total=end, initial=start, unit="ep", disable=not progress, dynamic_ncols=True)
+        bar = run_logs.ProgressLogger(end, start, progress)
+        loggers = [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start), bar] \
+            if loggers is None else loggers
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
-        episodes, train_s, last_eval, evals = start, 0.0, None, None
+        episodes, train_s, last_eval = start, 0.0, None
         try:
             for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
@@ -179,28 +141,21 @@ class Experiment:
                 if np.any(logs["nonfinite"]):
                     raise FloatingPointError(f"non-finite actions or states before episode {boundary} "
                                              f"(agents {np.nonzero(logs['nonfinite'])[0].tolist()})")
-                due_eval = (boundary // tc.eval_every > episodes // tc.eval_every or boundary in milestones
-                            or boundary == end)
-                due_save = (boundary in milestones or boundary // tc.checkpoint_every > episodes // tc.checkpoint_every
-                            or boundary == end)
-                bar.update(boundary - episodes)
+                evals = None
+                if run_logs.due(episodes, boundary, tc.eval_every, milestones, end):
+                    evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams))
+                save = run_logs.due(episodes, boundary, tc.checkpoint_every, milestones, end)
                 episodes = boundary
-                evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams)) if due_eval else None
                 train_s += time.perf_counter() - t
-                self._log(episodes, train_s, logs, evals)
-                if due_save:
+                for log in loggers:
+                    log(run_logs.LogRow(episodes, train_s, logs, evals))
+                if save:
                     self._save(state, episodes)
                 last_eval = evals if evals is not None else last_eval
-                postfix = dict(reward=f"{np.mean(logs['reward']):.0f}", dist=f"{np.mean(logs['distance']):.3f}",
-                               useful=f"{np.sum(logs['useful_steps']) / max(np.sum(logs['computed_steps']), 1):.2f}")
-                if last_eval is not None:
-                    postfix.update(front=f"{np.mean(last_eval['front_mean_rpe']):.1f}%",
-                                   back=f"{np.mean(last_eval['back_mean_rpe']):.1f}%",
-                                   feasible=f"{np.mean(last_eval['n_feasible']):.0f}")
-                bar.set_postfix(postfix, refresh=False)
         finally:
+            for log in loggers:
+                log.close()
             bar.close()
-            self._close_logs()
         result = dict(episodes=episodes, compile_s=compile_s, train_s=train_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))

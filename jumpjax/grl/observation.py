@@ -6,7 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jumpjax.agents import td3
+from jumpjax.jump.planner import ACTION_NAMES
 
+OBS_DIM = 6  # (c0, c_tg)
+ACT_DIM = len(ACTION_NAMES)  # (T_th, theta, r, theta_v, r_v), each in [-1, 1]
 TARGET_CENTER = (0.0, 0.0, 0.375)  # middle of the training cylinder (z in [0.25, 0.5])
 OBS_SCALE = np.array([1.0, 1.0, 1.0, 0.65, 0.65, 0.125], dtype=np.float32)  # c0 is constant; targets span the cylinder
 

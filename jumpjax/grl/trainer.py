@@ -23,7 +23,7 @@ from jumpjax.jump import pool, reward
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig
 from jumpjax.jump.simulator import Simulator
-from jumpjax.grl.observation import greedy_actions, observe  # noqa: F401 (part of the trainer's API)
+from jumpjax.grl.observation import ACT_DIM, OBS_DIM, greedy_actions, observe  # noqa: F401 (part of the trainer's API)
 from jumpjax.task.targets import sample_training_targets, test_grid
 
 
@@ -57,8 +57,8 @@ def make_hparams(cfg: RunConfig) -> Hparams:
 
 
 def _example_transition(cfg: RunConfig):
-    obs = jnp.zeros(cfg.td3.obs_dim, jnp.float32)
-    return dict(obs=obs, action=jnp.zeros(cfg.td3.act_dim, jnp.float32), reward=jnp.zeros((), jnp.float32),
+    obs = jnp.zeros(OBS_DIM, jnp.float32)
+    return dict(obs=obs, action=jnp.zeros(ACT_DIM, jnp.float32), reward=jnp.zeros((), jnp.float32),
                 next_obs=obs, done=jnp.zeros((), jnp.float32))
 
 
@@ -72,12 +72,12 @@ def init_agent(sim: Simulator, seed: int, cfg: RunConfig) -> AgentState:
     agent_key, target_key, key = jax.random.split(key, 3)
     slots = cfg.train.batch_jumps
     return AgentState(
-        agent=td3.init(agent_key, cfg.td3),
+        agent=td3.init(agent_key, cfg.td3, OBS_DIM, ACT_DIM),
         buffer=replay.init_buffer(buffer_capacity(cfg), _example_transition(cfg)),
         key=key, target_key=target_key, episodes=jnp.zeros((), jnp.int32), started=jnp.zeros((), jnp.int32),
         slots=pool.empty(sim, SimParams.default(), slots),
-        slot_obs=jnp.zeros((slots, cfg.td3.obs_dim), jnp.float32),
-        slot_action=jnp.zeros((slots, cfg.td3.act_dim), jnp.float32),
+        slot_obs=jnp.zeros((slots, OBS_DIM), jnp.float32),
+        slot_action=jnp.zeros((slots, ACT_DIM), jnp.float32),
     )
 
 

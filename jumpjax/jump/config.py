@@ -15,6 +15,7 @@ from flax import struct
 
 from jumpjax.jump.planner import ACTION_RANGES
 from jumpjax.jump.reward import REFERENCE_WEIGHTS, Costs
+from jumpjax.robot.description import DT
 
 C0_REFERENCE = (-0.01303, 0.00229, 0.25252)  # the reference's hard-coded initial CoM
 PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 10 cm)
@@ -83,7 +84,7 @@ class SimConfig:
 
     @property
     def max_steps(self) -> int:
-        return int(round(self.timeout / 0.001)) + 2  # 0.001 s: the MJCF timestep (episode.DT)
+        return int(round(self.timeout / DT)) + 2
 
 
 @struct.dataclass

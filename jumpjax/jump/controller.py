@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from jumpjax.robot.description import GRAVITY
 from jumpjax.robot.kinematics import LegGeometry, com_offset_and_jacobian, foot_jacobian
 
 # gazebo_ros_control enforces the URDF <safety_controller> tags (reference §2).
@@ -11,7 +12,6 @@ SOFT_LIMITS = np.array([[-1.25, 2.43], [-1.45, 1.45], [-6.4577, 6.4577]])
 SOFT_K_POSITION = 10.0
 SOFT_K_VELOCITY = 1.0
 VELOCITY_LIMIT = 58.17764173
-GRAVITY = 9.81
 
 
 def gravity_feedforward(xp, geo: LegGeometry, q, full: bool = False):

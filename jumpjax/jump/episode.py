@@ -18,8 +18,8 @@ import numpy as np
 from jumpjax.jump import controller, planner, reward
 from jumpjax.robot import kinematics
 from jumpjax.jump.config import SimConfig, SimParams
+from jumpjax.robot.description import DT
 
-DT = 0.001  # control and physics period [s]
 
 
 class Robot(NamedTuple):

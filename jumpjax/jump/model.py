@@ -15,7 +15,7 @@ import numpy as np
 
 from jumpjax.jump.config import SimConfig
 from jumpjax.jump.episode import Robot
-from jumpjax.robot.description import LEG_JOINTS, MJCF_PATH, Q0
+from jumpjax.robot.description import GRAVITY, LEG_JOINTS, MJCF_PATH, Q0
 from jumpjax.robot.kinematics import LegGeometry, com
 
 FREEZE_TIME = 0.2  # reference startTrust [s]
@@ -66,7 +66,7 @@ class Monopod:
         if self.cfg.start == "touching":
             d.qpos[2] += self.foot_radius
         d.mocap_pos[0] = self.hidden_platform
-        weight = self.geometry.total_mass * 9.81
+        weight = self.geometry.total_mass * GRAVITY
         for _ in range(int(round(FREEZE_TIME / m.opt.timestep))):
             mujoco.mj_step1(m, d)
             d.qfrc_applied[:3] = FREEZE_BASE_KP * (Q0[:3] - d.qpos[:3]) - FREEZE_BASE_KD * d.qvel[:3]

@@ -7,11 +7,13 @@ accurate solver settings, so any difference from MJX is the physics, not the con
 from __future__ import annotations
 
 import mujoco
+import jax
 import numpy as np
 
 from jumpjax.jump import episode
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import load
+from jumpjax.jump.inputs import check_targets
 
 
 def numpy_params(params: SimParams) -> SimParams:
@@ -68,8 +70,8 @@ def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), w
     """Jumps one after another (or split over ``workers`` processes); returns the records
     stacked like the MJX engine's, in the order of the targets."""
     targets, actions = np.asarray(targets, dtype=np.float64), np.asarray(actions, dtype=np.float64)
-    if targets.ndim != 2 or targets.shape[1] != 3 or actions.shape != (targets.shape[0], 5):
-        raise ValueError(f"expected targets (B, 3) and actions (B, 5), got {targets.shape} and {actions.shape}")
+    if actions.shape != (check_targets(targets).shape[0], 5):
+        raise ValueError(f"expected actions (N, 5) for targets (N, 3), got {actions.shape} for {targets.shape}")
     params = numpy_params(params)
     if workers > 1 and len(targets) > 1:
         import multiprocessing
@@ -79,4 +81,4 @@ def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), w
             records = [r for part in processes.map(_jumps, parts) for r in part]
     else:
         records = _jumps((params, targets, actions, cfg))
-    return episode.JumpRecord(*(np.stack(field) for field in zip(*records)))
+    return jax.tree.map(lambda *fields: np.stack(fields), *records)  # cost terms stay named

@@ -35,7 +35,7 @@ def landing_reward(xp, distance, k=50.0, eps=1e-15, scale=1000.0):
     return scale * xp.log1p(1.0 / (k * distance + eps))
 
 
-def ballistic_check(xp, c_lo, cd_lo, target, gravity=9.81):
+def ballistic_check(xp, c_lo, cd_lo, target, gravity):
     """Ideal ballistic flight from the commanded lift-off state to the target height.
 
     Returns (reachable, cost): unreachable when the apex stays below the target height

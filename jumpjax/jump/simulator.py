@@ -18,6 +18,7 @@ from mujoco import mjx
 from jumpjax.jump import episode
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import Monopod, load
+from jumpjax.jump.inputs import check_targets
 
 
 class Rollout(NamedTuple):
@@ -150,9 +151,7 @@ class Simulator:
 
 def _check_batch(targets, actions):
     """Clear errors at the API boundary instead of a shape error deep inside XLA."""
-    targets, actions = jnp.asarray(targets), jnp.asarray(actions)
-    if targets.ndim != 2 or targets.shape[-1] != 3:
-        raise ValueError(f"targets must have shape (B, 3), got {targets.shape}")
+    targets, actions = check_targets(jnp.asarray(targets)), jnp.asarray(actions)
     if actions.ndim != 2 or actions.shape[-1] != 5:
         raise ValueError(f"actions must have shape (B, 5), got {actions.shape}")
     if targets.shape[0] != actions.shape[0]:
