@@ -45,7 +45,7 @@ def feasible_actions(rng, targets, c0=(-0.01303, 0.00229, 0.25252)):
         while True:
             a = rng.uniform(-1, 1, 5)
             plan = planner.make_plan(np, a, target, np.asarray(c0))
-            if reward.ballistic_check(np, plan.c_lo, plan.cd_lo, target)[0]:
+            if reward.ballistic_check(np, plan.c_lo, plan.cd_lo, target, 9.81)[0]:
                 actions.append(a)
                 break
     return np.array(actions)

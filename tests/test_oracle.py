@@ -59,6 +59,17 @@ def test_reported_landings_replay(rollout, result, grid_targets):
     np.testing.assert_allclose(metrics.rpe(c_end, grid_targets), result["rpe"], rtol=1e-12)
 
 
+def test_refit_takes_the_elites_by_distance():
+    """Hand-made: 4 candidates of one target, distances 3, 1, 4, 2; the 2 elites are candidates
+    1 and 3, so the mean is their average and the std their half-difference (floored at 0.05)."""
+    candidates = np.array([[[0.9, 0.0, 0.0, 0.0, 0.0], [0.2, 0.4, 0.0, 0.0, 0.0],
+                            [-0.9, 0.0, 0.0, 0.0, 0.0], [0.6, 0.0, 0.0, 0.0, 0.0]]])
+    distance = np.array([[3.0, 1.0, 4.0, 2.0]])
+    mean, std = oracle._refit(candidates, distance, 2, 0.05)
+    np.testing.assert_allclose(mean, [[0.4, 0.2, 0.0, 0.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(std, [[0.2, 0.2, 0.05, 0.05, 0.05]], atol=1e-12)
+
+
 def test_rejects_bad_arguments(rollout, grid_targets):
     with pytest.raises(ValueError, match="elites"):
         oracle.cem_oracle(rollout, grid_targets, jax.random.key(0), population=4, elites=5)

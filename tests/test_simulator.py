@@ -81,7 +81,10 @@ def test_touchdown_agrees_with_ballistic_flight(rollout):
     error = np.linalg.norm(predicted - np.asarray(rec.c_end), axis=1)
     clean = ~np.asarray(rec.late_contact)
     assert np.sum(clean) >= 2 and np.max(error[clean]) < 1e-3
-    assert np.all(error[~clean] > 1e-3)  # a foot still pushing after T_th bends the flight
+    # jumps 0 and 2 have the foot still pushing after T_th: that bends the flight (both branches
+    # of the check must be exercised, or it says nothing)
+    np.testing.assert_array_equal(~clean, [True, False, True, False])
+    assert np.all(error[~clean] > 1e-3)
 
 
 def kinematics_free_t_th(action):
