@@ -139,30 +139,30 @@ def main(argv=None):
     from jumpjax.evaluation import evaluate, render
     from jumpjax.jump import model
     from jumpjax.jump.config import ACCURATE_SOLVER
-    from jumpjax.grl.experiment import Experiment
     from jumpjax.evaluation.policy import Policy
     from jumpjax.runs.run_config import apply_overrides
+    from jumpjax.runs.run_dir import RunDir
     from jumpjax.task.targets import load_targets
 
     try:
         if not os.path.isdir(args.run_dir):
             raise FileNotFoundError(f"run directory {args.run_dir} not found")
-        experiment = Experiment.load(args.run_dir)
+        run = RunDir(args.run_dir)  # reads only what evaluation needs: no training state, no simulator
         targets = load_targets(args.targets)
-        saved = experiment.checkpoint_steps()
+        saved = run.checkpoint_steps()
         if not saved:
             raise ValueError(f"{args.run_dir} has no checkpoint common to all agents")
         steps = saved if args.all else [saved[-1] if args.step is None else args.step]
         if steps[0] not in saved:
             raise ValueError(f"no checkpoint at step {steps[0]} in {args.run_dir}; saved: {saved}")
-        agents = list(range(len(experiment.agents))) if args.all_agents else [args.agent]
-        if not 0 <= agents[0] < len(experiment.agents):
-            raise ValueError(f"--agent {args.agent}: {args.run_dir} has {len(experiment.agents)} agent(s)")
+        agents = list(range(len(run.agents))) if args.all_agents else [args.agent]
+        if not 0 <= agents[0] < len(run.agents):
+            raise ValueError(f"--agent {args.agent}: {args.run_dir} has {len(run.agents)} agent(s)")
         budget = _budget(args.oracle_budget) if args.oracle else None
         sim_changes = [f"sim.{item}" for item in args.sim]
         if args.accurate:
             sim_changes = [f"sim.{name}={value}" for name, value in ACCURATE_SOLVER.items()] + sim_changes
-        eval_cfg = apply_overrides(experiment.cfg, sim_changes)
+        eval_cfg = apply_overrides(run.cfg, sim_changes)
         if args.video < 0:
             raise ValueError("--video N needs N >= 0")
     except (ValueError, FileNotFoundError) as err:
@@ -175,9 +175,8 @@ def main(argv=None):
     bar = tqdm(total=len(steps) * len(agents) * len(engines), unit="eval", dynamic_ncols=True,
                disable=args.no_progress or len(steps) * len(agents) * len(engines) == 1)
     for step in steps:
-        state = experiment.restore(step)
         for agent in agents:
-            policy = Policy.from_state(experiment, state, agent)
+            policy = Policy.load(run, step, agent)
             policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
             for engine in engines:
                 result = evaluate.evaluate_policy(policy, targets, engine, workers=args.workers)
@@ -191,7 +190,8 @@ def main(argv=None):
     bar.close()
     oracle_result = None
     if budget:
-        oracle_policy = Policy.from_state(experiment, state, agents[0])
+        oracle_policy = dataclasses.replace(Policy.load(run, steps[-1], agents[0]),
+                                            cfg=dataclasses.replace(run.cfg, sim=eval_cfg.sim))
         print(f"oracle: CEM {budget[0]} x {budget[1]} episodes per target on {len(targets)} targets")
         oracle_result = evaluate.run_oracle(oracle_policy, targets, *budget)
         s = oracle_result["summary"]
@@ -211,7 +211,7 @@ def main(argv=None):
         try:
             path, _ = render.render_jumps(model.load(eval_cfg.sim), jumps,
                                           os.path.join(out, f"jumps_ep{last['step']}_agent{last['agent']:03d}.mp4"),
-                                          params=Policy.from_state(experiment, state, last["agent"]).hparams.sim,
+                                          params=policy.hparams.sim,
                                           backend=args.gl_backend)
         except (render.NoGLBackend, ValueError) as err:
             print(f"error: video: {err}", file=sys.stderr)

@@ -39,12 +39,21 @@ def test_each_target_is_used_for_six_consecutive_episodes():
     assert np.all(second[3:9] == second[3])
 
 
+def test_normalised_observation_is_centred_on_the_configured_c0():
+    cfg = make_config("tiny", ["train.normalize_obs=true", "sim.c0=0.01,-0.02,0.26"])
+    obs = np.asarray(trainer.Observation.of(cfg).at_start(jnp.array([[0.325, -0.13, 0.5]])))
+    # c0 maps to 0 whatever it is; the target by the cylinder's half-ranges (0.65, 0.65, 0.125) around (0, 0, 0.375)
+    np.testing.assert_allclose(obs, [[0.0, 0.0, 0.0, 0.5, -0.2, 1.0]], atol=1e-6)
+    raw = np.asarray(trainer.Observation.of(make_config("tiny")).at_start(jnp.array([0.325, -0.13, 0.5])))
+    np.testing.assert_allclose(raw, [-0.01303, 0.00229, 0.25252, 0.325, -0.13, 0.5], rtol=1e-6)
+
+
 def test_uniform_warm_up_then_actor_plus_gaussian_noise():
     """Episodes before ``random_episodes`` act uniformly, whatever the actor; later ones act
     around the actor's output with the exploration std 0.4 of the reference."""
     cfg = make_config("tiny", ["train.random_episodes=2000"])
     hp = trainer.make_hparams(cfg)
-    obs = trainer.observe(cfg, jnp.asarray(cfg.sim.c0), jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (4000, 1)))
+    obs = trainer.Observation.of(cfg).at_start(jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (4000, 1)))
     index = jnp.arange(4000)
     actors = [td3.init(jax.random.PRNGKey(s), cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM).actor_params for s in (0, 1)]
     key = jax.random.PRNGKey(5)

@@ -174,20 +174,20 @@ def evaluate_grl(run_dir, targets, index=None, step=None, agent=0, engine="mjx",
 
     from jumpjax.evaluation import evaluate
     from jumpjax.evaluation.policy import Policy
-    from jumpjax.grl.experiment import Experiment
     from jumpjax.runs.run_config import apply_overrides
+    from jumpjax.runs.run_dir import RunDir
 
     if not Path(run_dir).is_dir():
         raise FileNotFoundError(f"run directory {run_dir} not found")
-    experiment = Experiment.load(str(run_dir))
-    saved = experiment.checkpoint_steps()
+    run = RunDir(str(run_dir))
+    saved = run.checkpoint_steps()
     if not saved:
         raise ValueError(f"{run_dir} has no checkpoint common to all agents")
     step = saved[-1] if step is None else step
     if step not in saved:
         raise ValueError(f"no checkpoint at step {step} in {run_dir}; saved: {saved}")
-    eval_cfg = apply_overrides(experiment.cfg, list(sim_changes))
-    policy = Policy.from_state(experiment, experiment.restore(step), agent)
+    eval_cfg = apply_overrides(run.cfg, list(sim_changes))
+    policy = Policy.load(run, step, agent)
     policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
     result = evaluate.evaluate_policy(policy, targets, engine, workers=workers)
     jax.block_until_ready(policy.act(targets))  # compiled by the evaluation already; warm

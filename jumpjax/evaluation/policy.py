@@ -16,7 +16,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jumpjax.agents import td3
 from jumpjax.grl import observation, trainer
@@ -26,7 +25,12 @@ from jumpjax.runs.run_dir import RunDir
 from jumpjax.jump.inputs import check_targets
 
 
-_act = jax.jit(observation.greedy_actions, static_argnums=0)  # the trainer's deterministic action
+_greedy = jax.jit(observation.greedy_actions, static_argnums=(0, 1))
+
+
+def _act(cfg: RunConfig, actor_params, targets):
+    """The trainer's deterministic action."""
+    return _greedy(observation.Observation.of(cfg), cfg.td3, actor_params, targets)
 
 
 @functools.lru_cache(maxsize=8)
@@ -68,15 +72,6 @@ class Policy:
         step = run.latest_checkpoint() if step is None else step
         actor_params = jax.tree.map(jnp.asarray, run.restore_actor(step, agent))
         return Policy(run.cfg, actor_params, trainer.make_hparams(run.agent_config(agent)), step, agent)
-
-    @staticmethod
-    def from_state(experiment, state, agent: int = 0) -> "Policy":
-        """Agent ``agent`` of a stacked ``AgentState`` (as ``Experiment.restore`` returns)."""
-        if not 0 <= agent < len(experiment.agents):
-            raise ValueError(f"agent {agent} out of range: {experiment.run_dir} has {len(experiment.agents)} agent(s)")
-        pick = lambda tree: jax.tree.map(lambda x: x[agent], tree)
-        return Policy(experiment.cfg, pick(state.agent.actor_params), pick(experiment.hparams),
-                      int(np.asarray(state.episodes)[agent]), agent)
 
     @staticmethod
     def untrained(cfg: RunConfig, seed: int = 0) -> "Policy":

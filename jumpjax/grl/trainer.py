@@ -23,7 +23,7 @@ from jumpjax.jump import pool, reward
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig
 from jumpjax.jump.simulator import Simulator
-from jumpjax.grl.observation import ACT_DIM, OBS_DIM, greedy_actions, observe  # noqa: F401 (part of the trainer's API)
+from jumpjax.grl.observation import ACT_DIM, OBS_DIM, Observation, greedy_actions
 from jumpjax.task.targets import sample_training_targets, test_grid
 
 
@@ -120,7 +120,8 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
     index = state.started + rank
     start = free & ((index < tc.random_episodes) | (state.episodes >= tc.random_episodes))
     targets = targets_of(index, state.target_key, cfg).astype(c0.dtype)
-    obs = observe(cfg, c0, targets)
+    observe = Observation.of(cfg)
+    obs = observe(c0, targets)
     actions = choose_actions(act_key, state.agent.actor_params, index, cfg, hp, obs).astype(jnp.float32)
     slots = pool.refill(sim, hp.sim, state.slots, start, index, targets, actions)
     slot_obs = jnp.where(start[:, None], obs, state.slot_obs)
@@ -134,7 +135,7 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
     valid_action = jnp.all(jnp.isfinite(slot_action), axis=-1)
     transitions = dict(
         obs=slot_obs, action=jnp.where(valid_action[:, None], slot_action, 0.0).astype(jnp.float32),
-        reward=records.reward.astype(jnp.float32), next_obs=observe(cfg, records.c_end, jump_targets),
+        reward=records.reward.astype(jnp.float32), next_obs=observe(records.c_end, jump_targets),
         done=jnp.ones(take.shape, jnp.float32))
     buffer = replay.insert_masked(state.buffer, transitions, take)
     episodes = state.episodes + jnp.sum(take, dtype=jnp.int32)
@@ -203,7 +204,7 @@ def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hp: Hparams, targets=
     """Deterministic policy on a target set (default: the 726-point test grid)."""
     targets = jnp.asarray(test_grid() if targets is None else targets, dtype=jnp.result_type(float))
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
-    actions = greedy_actions(cfg, actor_params, targets)
+    actions = greedy_actions(Observation.of(cfg), cfg.td3, actor_params, targets)
     records = sim.rollout(hp.sim, targets, actions).records
     rpe = metrics.rpe(records.c_end, targets, c0)
     return dict(actions=actions, records=records, rpe=rpe, summary=metrics.summarize(rpe, targets))
