@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jumpjax.evaluation import figures, paper_results
+from jumpjax.evaluation import evaluate, figures, paper_results
 from jumpjax.task import metrics
 from jumpjax.task.targets import back_mask, front_mask, load_targets, test_grid
 
@@ -172,7 +172,6 @@ def evaluate_grl(run_dir, targets, index=None, step=None, agent=0, engine="mjx",
 
     import jax
 
-    from jumpjax.evaluation import evaluate
     from jumpjax.evaluation.policy import Policy
     from jumpjax.runs.run_config import apply_overrides
     from jumpjax.runs.run_dir import RunDir
@@ -397,16 +396,6 @@ def format_markdown(comparison):
 
 
 # ---- outputs -------------------------------------------------------------------------------
-def _finite_or_none(x):
-    if isinstance(x, dict):
-        return {k: _finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite_or_none(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def write_csv(comparison, path):
     """comparison.csv: one row per target, RPE [%] and time [s] of each method."""
     columns = comparison["per_target"]
@@ -493,7 +482,7 @@ def write_report(comparison, out_dir):
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "report.md").write_text(format_markdown(comparison))
     summary = {k: v for k, v in comparison.items() if k != "per_target"}
-    (out_dir / "summary.json").write_text(json.dumps(_finite_or_none(summary), indent=2) + "\n")
+    evaluate.write_json(summary, out_dir / "summary.json")
     paths = [out_dir / "report.md", out_dir / "summary.json", write_csv(comparison, out_dir / "comparison.csv")]
     return paths + write_figures(comparison, out_dir)
 
