@@ -44,8 +44,10 @@ def test_feasible_columns_on_the_test_grid():
 
 
 def test_feasible_columns_rejects_mismatched_shapes():
-    with pytest.raises(ValueError, match="expected targets"):
+    with pytest.raises(ValueError, match="expected rpe"):
         figures.feasible_columns(np.zeros((4, 3)), np.zeros(3))
+    with pytest.raises(ValueError, match=r"targets must have shape \(N, 3\)"):
+        figures.feasible_columns(np.zeros((4, 2)), np.zeros(4))
 
 
 def curves(rng, episodes, n_seeds):
