@@ -384,7 +384,7 @@ def report(summary):
         f"{', '.join(f'{x:.2f}' for x in summary['hardware']['load_average'])}.",
         "",
         "The foot metric is ||p_foot,TD - (c_tg - (0, 0, 0.25))|| / ||c_tg - (0, 0, 0.25)|| (reference §6): the in-place "
-        "target is infinite and left out of the means. The CoM metric is `jumpjax.metrics.rpe` of the CoM at "
+        "target is infinite and left out of the means. The CoM metric is `jumpjax.task.metrics.rpe` of the CoM at "
         "touchdown, as for GRL.",
     ]
     return "\n".join(lines) + "\n"
