@@ -7,8 +7,12 @@ import tempfile
 import jax
 
 jax.config.update("jax_enable_x64", True)
-# identical programs compiled by several tests (e.g. resumed runs) are loaded from disk
-jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="jumpjax-xla-"))
+# identical programs compiled by several tests (e.g. resumed runs, the tiny runs of several files)
+# are loaded from disk; the xdist workers of one run share the directory
+_run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+_cache = os.path.join(tempfile.gettempdir(), f"jumpjax-xla-{_run_id}") if _run_id else tempfile.mkdtemp(prefix="jumpjax-xla-")
+os.makedirs(_cache, exist_ok=True)
+jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 from jumpjax.evaluation import paper_results  # noqa: E402
