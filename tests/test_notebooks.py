@@ -1,12 +1,13 @@
 """The quickstart notebook runs from top to bottom on the tiny budget (nbclient, a fresh kernel).
 
 The parameter cell (tagged ``parameters``) is replaced in memory: the tiny preset, the run directory
-under tmp_path, no persistent XLA cache, and a MuJoCo C evaluation of a few targets (no MJX compile
+under tmp_path, the test run's persistent XLA cache, and a MuJoCo C evaluation of a few targets (no MJX compile
 beyond training's; the MJX evaluation path has its own tests in test_evaluation.py).
 """
 
 from pathlib import Path
 
+import jax
 import pytest
 
 nbformat = pytest.importorskip("nbformat", reason="nbformat is not installed (pip install -e '.[dev]')")
@@ -30,7 +31,9 @@ def _with_parameters(nb, **values):
 def test_quickstart_runs_on_the_tiny_budget(tmp_path):
     nb = nbformat.read(NOTEBOOKS / "quickstart.ipynb", as_version=4)
     run_dir = tmp_path / "run"
-    nb = _with_parameters(nb, PRESET="tiny", OVERRIDES=[], RUN_DIR=str(run_dir), CACHE_DIR="none",
+    # the test run's XLA cache: the tiny training program is the one test_trainer.py compiles too
+    cache = jax.config.jax_compilation_cache_dir or "none"
+    nb = _with_parameters(nb, PRESET="tiny", OVERRIDES=[], RUN_DIR=str(run_dir), CACHE_DIR=cache,
                           ENGINE="mujoco", EVAL_TARGETS="random:8:0")
     client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
                                      resources={"metadata": {"path": str(NOTEBOOKS)}})
