@@ -64,3 +64,14 @@ def diverse_targets(n_per_kind=8, seed=0):
     z = rng.uniform(0.25, 0.5, 3 * n_per_kind)
     xy = np.concatenate([np.stack([r * np.cos(ang), r * np.sin(ang)], 1), np.zeros((n_per_kind, 2))])
     return np.column_stack([xy, z])
+
+
+def load_bench_fddp():
+    """bench/fddp.py as a module (the bench scripts are not a package)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "bench", "fddp.py")
+    spec = importlib.util.spec_from_file_location("bench_fddp", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -1,7 +1,5 @@
 """FDDP baseline: the Pinocchio model equals MuJoCo's robot, solves converge, replays land on the plan."""
 
-import importlib.util
-import os
 
 import mujoco
 import numpy as np
@@ -11,6 +9,7 @@ pytest.importorskip("crocoddyl", reason="the FDDP baseline needs the fddp extra:
 
 from jumpjax.baselines import fddp  # noqa: E402
 from jumpjax.jump.model import MJCF_PATH, Q0, load  # noqa: E402
+from conftest import load_bench_fddp
 
 
 @pytest.fixture(scope="module")
@@ -99,23 +98,17 @@ def test_malformed_target_is_rejected(robot, target, message):
         fddp.solve(target, robot)
 
 
-def _bench():
-    path = os.path.join(os.path.dirname(__file__), "..", "bench", "fddp.py")
-    spec = importlib.util.spec_from_file_location("bench_fddp", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_bench_rejects_a_malformed_target_file(tmp_path):
     targets = tmp_path / "targets.csv"
     targets.write_text("x,y,z\n0.2,0.0,0.3\n0.0,0.0,-0.5\n")
     with pytest.raises(ValueError, match="target #1"):
-        _bench().select_targets(str(targets))
+        load_bench_fddp().select_targets(str(targets))
 
 
 def test_bench_runs_and_resumes(tmp_path):
-    bench = _bench()
+    bench = load_bench_fddp()
     targets = tmp_path / "targets.csv"
     targets.write_text("x,y,z\n0.2,0.0,0.3\n-0.1,0.1,0.35\n")
     out = tmp_path / "out"

@@ -4,10 +4,8 @@ malformed results, the FDDP levels of the learning curve, and the solver's resum
 solver test needs Crocoddyl."""
 
 import csv
-import importlib.util
 import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -16,6 +14,7 @@ import eval as eval_cli
 from jumpjax.evaluation import fddp_report, figures
 from jumpjax.task.targets import back_mask, front_mask
 from jumpjax.task.targets import test_grid as grid_targets
+from conftest import load_bench_fddp
 
 FRONT, BACK = (0.3, 0.0, 0.35), (-0.3, 0.1, 0.4)  # one target in each of the paper's masks
 THIRD = (0.5, 0.2, 0.3)  # a target only the authors have
@@ -190,18 +189,12 @@ def test_learning_curve_draws_fddp_levels(tmp_path):
     assert sorted(drawn) == sorted([16.0, 51.7, 165, 16.2, 34.0, 103])  # the authors' and ours, both panels
 
 
-def _bench():
-    path = os.path.join(os.path.dirname(__file__), "..", "bench", "fddp.py")
-    spec = importlib.util.spec_from_file_location("bench_fddp", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_resume_drops_a_row_cut_short(tmp_path):
     path = tmp_path / "targets.csv"
     path.write_text("index,x\n0,0.1\n1,0.")
-    bench = _bench()
+    bench = load_bench_fddp()
     assert bench.repair_tail(path) and path.read_text() == "index,x\n0,0.1\n"
     assert not bench.repair_tail(path)
     assert [row["index"] for row in bench.read_rows(path)] == [0.0]
