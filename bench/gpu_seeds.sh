@@ -11,5 +11,5 @@ start=$(date +%s.%N)
 timeout "$limit" python3 train.py --preset "$preset" --seeds "$seeds" --run-dir "$run" --cache-dir "/tmp/xla-$preset" --no-progress "$@" 2>&1 | grep -v Warning | tee "$dest/train.log"
 end=$(date +%s.%N)
 python3 -c "print('wall clock of train.py: %.1f s' % ($end - $start))" | tee -a "$dest/train.log"
-timeout 150 python3 eval.py "$run" --all-agents --engine mujoco --workers 16 --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mujoco.log"
+timeout "${EVAL_TIMEOUT:-200}" python3 eval.py "$run" --all-agents --engine mujoco --workers 16 --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mujoco.log"
 (cd "$run" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.md" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$dest") || true
