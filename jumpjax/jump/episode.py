@@ -160,9 +160,11 @@ def platform_position(xp, robot: Robot, target):
     return xp.stack([target[0], target[1], z])
 
 
-def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState, qpos, qvel, force):
+def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState, qpos, qvel, force, actuator=None):
     """One 1 ms control step: phase bookkeeping, costs and the torque to apply.
 
+    ``actuator`` (default ``params``) holds the gains and torque limit the actuators realise,
+    which a perturbed robot may not share with the costs' nominal ones.
     Returns (new episode state, torque, apex_now). Once ``done`` is set the state is frozen.
     """
     geo, cfg = robot.geometry, robot.cfg
@@ -183,7 +185,7 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     q_des = xp.where(thrust, q_ref, q0)
     qd_des = xp.where(thrust, qd_ref, 0.0)
     tau_ff = xp.where(thrust, tau_ff_thrust, 0.0)
-    tau, tau_cmd = controller.pd_torque(xp, params, q, qd, q_des, qd_des, tau_ff, cfg.soft_limits)
+    tau, tau_cmd = controller.pd_torque(xp, params if actuator is None else actuator, q, qd, q_des, qd_des, tau_ff, cfg.soft_limits)
 
     # the reference's bumper callback updates the force only when a contact message arrives, so
     # an airborne thrust tick keeps the last value (the apex clears it)

@@ -6,11 +6,13 @@ accurate solver settings, so any difference from MJX is the physics, not the con
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import jax
 import numpy as np
 
-from jumpjax.jump import episode
+from jumpjax.jump import episode, perturbation as perturbation_mod
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import load
 from jumpjax.jump.inputs import check_targets
@@ -21,12 +23,28 @@ def numpy_params(params: SimParams) -> SimParams:
     return params.cast(np.float64, np)
 
 
-def steps(monopod, params: SimParams, target, action, every: int = 1):
+def perturbed_model(monopod, pert: perturbation_mod.Perturbation) -> mujoco.MjModel:
+    """A copy of the MuJoCo C model with ``pert``'s fields (the same arithmetic as the MJX engine;
+    no ``mj_setConst``, as there)."""
+    model = copy.copy(monopod.model)  # MjModel copies are deep
+    nominal = {f: getattr(monopod.model, f).copy() for f in perturbation_mod.MODEL_FIELDS}
+    for name, value in perturbation_mod.model_fields(np, nominal, perturbation_mod.body_links(model), pert).items():
+        getattr(model, name)[...] = value
+    return model
+
+
+def steps(monopod, params: SimParams, target, action, every: int = 1, perturbation=None):
     """Steps one jump in MuJoCo C; yields the live MjData before every ``every``-th step and at the end.
 
+    ``perturbation`` (a ``Perturbation``, default nominal) changes the simulated robot as in MJX.
     The generator's return value (``StopIteration.value``) is the episode's ``JumpRecord``.
     """
-    robot, model = monopod.robot, monopod.model
+    robot = monopod.robot
+    pert = (perturbation_mod.Perturbation.nominal(np.float64, np) if perturbation is None
+            else perturbation.cast(np.float64, np))
+    model = monopod.model if perturbation is None else perturbed_model(monopod, pert)
+    actuator = perturbation_mod.actuator(params, pert)
+    queue = np.tile(monopod.initial_data.ctrl, (perturbation_mod.MAX_DELAY, 1))
     data = monopod.new_data()
     target = np.asarray(target, dtype=np.float64)
     plan, target, ep = episode.start(np, robot, np.asarray(action, dtype=np.float64), target,
@@ -39,20 +57,20 @@ def steps(monopod, params: SimParams, target, action, every: int = 1):
             yield data
         force = data.qfrc_constraint[:3].copy()  # net contact force, as in the MJX engine
         ep, tau, apex_now = episode.control(np, robot, params, plan, target, ep,
-                                            data.qpos.copy(), data.qvel.copy(), force)
+                                            data.qpos.copy(), data.qvel.copy(), force, actuator=actuator)
         if ep.done:
             break
         if apex_now:
             data.mocap_pos[0] = platform
-        data.ctrl[:] = tau
+        data.ctrl[:], queue = perturbation_mod.delayed_torque(np, queue, tau, int(pert.delay))
         mujoco.mj_step(model, data)
     yield data
     return episode.finish(np, robot, params, plan, target, ep)
 
 
-def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
+def jump(monopod, params: SimParams, target, action, perturbation=None) -> episode.JumpRecord:
     """One jump in MuJoCo C; returns a record with numpy fields."""
-    stepper = steps(monopod, params, target, action, every=monopod.robot.cfg.max_steps + 1)
+    stepper = steps(monopod, params, target, action, every=monopod.robot.cfg.max_steps + 1, perturbation=perturbation)
     try:
         while True:
             next(stepper)
@@ -61,24 +79,36 @@ def jump(monopod, params: SimParams, target, action) -> episode.JumpRecord:
 
 
 def _jumps(args):
-    params, targets, actions, cfg = args
+    params, targets, actions, cfg, perts = args
     monopod = load(cfg)
-    return [jump(monopod, params, g, a) for g, a in zip(targets, actions)]
+    return [jump(monopod, params, g, a, p) for g, a, p in zip(targets, actions, perts)]
 
 
-def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), workers: int = 1) -> episode.JumpRecord:
+def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), workers: int = 1,
+            perturbation=None) -> episode.JumpRecord:
     """Jumps one after another (or split over ``workers`` processes); returns the records
-    stacked like the MJX engine's, in the order of the targets."""
+    stacked like the MJX engine's, in the order of the targets. ``perturbation``: None (nominal),
+    one for every jump, or a batch with one per jump (leading axis), as in ``Simulator.rollout``."""
     targets, actions = np.asarray(targets, dtype=np.float64), np.asarray(actions, dtype=np.float64)
     if actions.shape != (check_targets(targets).shape[0], 5):
         raise ValueError(f"expected actions (N, 5) for targets (N, 3), got {actions.shape} for {targets.shape}")
     params = numpy_params(params)
-    if workers > 1 and len(targets) > 1:
+    n = len(targets)
+    if perturbation is None:
+        perts = [None] * n
+    elif np.ndim(perturbation.kp) == 0:
+        perts = [perturbation] * n
+    else:
+        if np.shape(perturbation.kp)[0] != n:
+            raise ValueError(f"a batch of {np.shape(perturbation.kp)[0]} perturbations for {n} jumps")
+        perts = [jax.tree.map(lambda x, i=i: np.asarray(x)[i], perturbation) for i in range(n)]
+    if workers > 1 and n > 1:
         import multiprocessing
 
-        parts = [(params, t, a, cfg) for t, a in zip(np.array_split(targets, workers), np.array_split(actions, workers))]
+        chunks = np.array_split(np.arange(n), workers)
+        parts = [(params, targets[c], actions[c], cfg, [perts[i] for i in c]) for c in chunks]
         with multiprocessing.get_context("spawn").Pool(workers) as processes:
             records = [r for part in processes.map(_jumps, parts) for r in part]
     else:
-        records = _jumps((params, targets, actions, cfg))
+        records = _jumps((params, targets, actions, cfg, perts))
     return jax.tree.map(lambda *fields: np.stack(fields), *records)  # cost terms stay named

@@ -56,9 +56,11 @@ def free_ranks(slots: Slots):
     return free, jnp.cumsum(free, dtype=jnp.int32) - 1
 
 
-def refill(sim: Simulator, params, slots: Slots, start, index, targets, actions) -> Slots:
-    """Restarts the slots where ``start`` holds, with episode ``index`` and its target and action."""
-    fresh = jax.vmap(sim.reset, in_axes=(None, 0, 0))(params, targets, actions)
+def refill(sim: Simulator, params, slots: Slots, start, index, targets, actions, perturbations=None) -> Slots:
+    """Restarts the slots where ``start`` holds, with episode ``index`` and its target and action
+    (and, for domain randomisation, a batch of ``perturbations``; default nominal)."""
+    fresh = jax.vmap(sim.reset, in_axes=(None, 0, 0, None if perturbations is None else 0))(
+        params, targets, actions, perturbations)
     pick = lambda new, old: jnp.where(start.reshape(start.shape + (1,) * (new.ndim - 1)), new, old)
     return Slots(jax.tree.map(pick, fresh, slots.jumps), jnp.where(start, index, slots.index))
 

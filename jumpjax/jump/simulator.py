@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
-from jumpjax.jump import episode
+from jumpjax.jump import episode, perturbation as perturbation_mod
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import Monopod, load
 from jumpjax.jump.inputs import check_targets
@@ -49,6 +49,8 @@ class JumpState(NamedTuple):
     target: jax.Array
     platform: jax.Array  # where the platform appears at apex
     ep: episode.EpisodeState
+    perturbation: perturbation_mod.Perturbation  # the simulated robot's deviation from the model
+    torque_queue: jax.Array  # (MAX_DELAY, 3) the torques set in the last steps (actuation delay)
 
     @property
     def done(self):
@@ -86,6 +88,10 @@ class Simulator:
         d = self.data0
         self.physics0 = Physics(d.qpos, d.qvel, d.qacc_warmstart, d.qfrc_constraint, d.mocap_pos, d.time)
         self.dtype = d.qpos.dtype
+        self._nominal_fields = {f: getattr(self.model, f) for f in perturbation_mod.MODEL_FIELDS}
+        self._links = perturbation_mod.body_links(self.monopod.model)
+        # before release the leg holds q0 with the freeze PD: a delayed actuator still applies that
+        self._queue0 = jnp.tile(jnp.asarray(self.monopod.initial_data.ctrl, self.dtype), (perturbation_mod.MAX_DELAY, 1))
 
     def _precision(self):
         """``SimConfig.float64`` decides the simulator's precision: a float32 simulator is traced
@@ -97,14 +103,22 @@ class Simulator:
         return params.cast(self.dtype)
 
     # ---- the steppable core (one jump) -------------------------------------------------
-    def reset(self, params: SimParams, target, action) -> JumpState:
-        """A jump at release from the settled start: plan, ballistic check, platform hidden."""
+    def reset(self, params: SimParams, target, action, perturbation=None) -> JumpState:
+        """A jump at release from the settled start: plan, ballistic check, platform hidden.
+        ``perturbation`` (default nominal) is the simulated robot's deviation from the model."""
         del params  # the plan depends on the action ranges (static) only
         with self._precision():
             physics = self.physics0
             target, action = jnp.asarray(target, self.dtype), jnp.asarray(action, self.dtype)
             plan, target, ep = episode.start(jnp, self.robot, action, target, physics.qpos, physics.qvel)
-            return JumpState(physics, plan, target, episode.platform_position(jnp, self.robot, target), ep)
+            pert = (perturbation_mod.Perturbation.nominal(self.dtype) if perturbation is None
+                    else perturbation.cast(self.dtype))
+            return JumpState(physics, plan, target, episode.platform_position(jnp, self.robot, target), ep,
+                             pert, self._queue0)
+
+    def perturbed_model(self, pert: perturbation_mod.Perturbation):
+        """The MJX model of the robot that ``pert`` describes (fields traced: one per jump in a batch)."""
+        return self.model.replace(**perturbation_mod.model_fields(jnp, self._nominal_fields, self._links, pert))
 
     def step(self, params: SimParams, state: JumpState) -> JumpState:
         """One 1 ms control and physics step; an ended jump keeps stepping with its record frozen."""
@@ -113,12 +127,18 @@ class Simulator:
             ep, tau, apex_now = episode.control(jnp, self.robot, params, state.plan, state.target, state.ep,
                                                 p.qpos, p.qvel, contact_force(p))
             mocap = jnp.where(apex_now, state.platform[None, :], p.mocap_pos)
-            data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap,
-                                      time=p.time, ctrl=tau.astype(p.qpos.dtype))
+            return state._replace(physics=self.advance(p, tau, mocap), ep=ep)
+
+    def advance(self, physics: Physics, ctrl, mocap_pos) -> Physics:
+        """One ``mjx.step`` of the physics with the leg torques ``ctrl`` and the platform at
+        ``mocap_pos``: the physics part of ``step``, shared with other controllers (E2E)."""
+        with self._precision():
+            p = physics
+            data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap_pos,
+                                      time=p.time, ctrl=ctrl.astype(p.qpos.dtype))
             new = mjx.step(self.model, data)
-            physics = Physics(*(x.astype(old.dtype) for x, old in zip(
+            return Physics(*(x.astype(old.dtype) for x, old in zip(
                 (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
-            return state._replace(physics=physics, ep=ep)
 
     def record(self, params: SimParams, state: JumpState) -> episode.JumpRecord:
         """The jump's outcome so far (final once ``state.done``)."""
@@ -126,14 +146,20 @@ class Simulator:
             return episode.finish(jnp, self.robot, self._params(params), state.plan, state.target, state.ep)
 
     # ---- a fixed batch -------------------------------------------------------------------
-    def rollout(self, params: SimParams, targets, actions) -> Rollout:
-        """Runs a batch of jumps to their end: targets (B, 3) and actions (B, 5) in [-1, 1]."""
+    def rollout(self, params: SimParams, targets, actions, perturbation=None) -> Rollout:
+        """Runs a batch of jumps to their end: targets (B, 3) and actions (B, 5) in [-1, 1];
+        ``perturbation``: None (nominal), one for every jump, or a batch of B (leading axis)."""
         targets, actions = _check_batch(targets, actions)
         with self._precision():
-            return self._rollout(params, targets, actions)
+            return self._rollout(params, targets, actions, perturbation)
 
-    def _rollout(self, params, targets, actions) -> Rollout:
-        state = jax.vmap(self.reset, in_axes=(None, 0, 0))(params, targets, actions)
+    def _rollout(self, params, targets, actions, perturbation=None) -> Rollout:
+        if perturbation is None:
+            perturbation = perturbation_mod.Perturbation.nominal(self.dtype)
+        batched = jnp.ndim(perturbation.kp) == 1
+        if batched and perturbation.kp.shape[0] != targets.shape[0]:
+            raise ValueError(f"a batch of {perturbation.kp.shape[0]} perturbations for {targets.shape[0]} jumps")
+        state = jax.vmap(self.reset, in_axes=(None, 0, 0, 0 if batched else None))(params, targets, actions, perturbation)
         step = jax.vmap(self.step, in_axes=(None, 0))
 
         def not_finished(carry):
