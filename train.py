@@ -31,8 +31,22 @@ def parse_args(argv=None):
     parser.add_argument("--float32", action="store_true", help="simulate in float32 (faster on GPU, less faithful)")
     parser.add_argument("--cache-dir", default=None,
                         help="persistent XLA compilation cache (default $JUMPJAX_CACHE_DIR or ~/.cache/jumpjax/xla; 'none': off)")
+    parser.add_argument("--deterministic", action="store_true",
+                        help="XLA's deterministic GPU ops (run-to-run reproducible on a GPU, slower; recorded as "
+                             "train.deterministic; the CPU is deterministic anyway)")
     parser.add_argument("--no-progress", action="store_true")
     return parser.parse_args(argv)
+
+
+def _saved_deterministic(run_dir: str) -> bool:
+    """Whether a saved run trained with XLA's deterministic ops (so a resumed run keeps them)."""
+    import json
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return json.load(f)["train"].get("deterministic") is True
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
 
 
 def _saved_float32(run_dir: str) -> bool:
@@ -48,6 +62,15 @@ def _saved_float32(run_dir: str) -> bool:
 
 def main(argv=None):
     args = parse_args(argv)
+    if args.deterministic or (args.resume and _saved_deterministic(args.resume)):
+        from jumpjax.runs import determinism
+
+        try:  # before JAX starts its backend: XLA reads XLA_FLAGS only then
+            determinism.enable()
+        except RuntimeError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        print(f"deterministic GPU ops: {determinism.FLAG}")
     import jax
 
     if not (_saved_float32(args.resume) if args.resume else args.float32):
@@ -65,7 +88,8 @@ def main(argv=None):
                 raise ValueError("--resume continues a run with its saved configuration; drop --set/--sweep/--seeds")
             experiment = Experiment.load(args.resume)
         else:
-            overrides = list(args.overrides) + (["sim.float64=false"] if args.float32 else [])
+            overrides = list(args.overrides) + (["sim.float64=false"] if args.float32 else []) \
+                + (["train.deterministic=true"] if args.deterministic else [])
             cfg = make_config(args.preset, overrides, backend=jax.default_backend())
             if args.seeds < 1:
                 raise ValueError("--seeds must be >= 1")

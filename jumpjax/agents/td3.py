@@ -37,6 +37,8 @@ class TD3Config:
     proper (clipped double-Q, target policy smoothing, critic gradients clipped
     to global norm ``twin_grad_clip``; ``None`` disables the clipping).
     batch_size is the number of replay transitions the trainer samples per update.
+    critic_layernorm: LayerNorm after each hidden Dense layer of the critic, before its ReLU
+    (off: the reference critic, unchanged).
     """
 
     hidden: int = 256
@@ -44,6 +46,7 @@ class TD3Config:
     batch_size: int = 256
     policy_delay: int = 2
     twin_grad_clip: float | None = 5.0
+    critic_layernorm: bool = False
 
     def __post_init__(self):
         for name in ("hidden", "batch_size", "policy_delay"):
@@ -52,6 +55,8 @@ class TD3Config:
                 raise ValueError(f"TD3Config.{name} must be a positive int, got {value!r}")
         if self.critic not in CRITIC_MODES:
             raise ValueError(f"TD3Config.critic must be one of {CRITIC_MODES}, got {self.critic!r}")
+        if not isinstance(self.critic_layernorm, bool):
+            raise ValueError(f"TD3Config.critic_layernorm must be a bool, got {self.critic_layernorm!r}")
         clip = self.twin_grad_clip
         if clip is not None and (isinstance(clip, bool) or not isinstance(clip, (int, float)) or not clip > 0):
             raise ValueError(f"TD3Config.twin_grad_clip must be a positive number or None, got {clip!r}")
@@ -70,7 +75,9 @@ class TD3Hparams:
     jumping task every transition has ``done == 1``, so the target is the reward.
     ``expl_noise`` is the std of the Gaussian exploration noise (used by the
     trainer via ``explore_action``); ``policy_noise``/``noise_clip`` are the
-    target policy smoothing of the twin critic.
+    target policy smoothing of the twin critic. ``expl_noise_decay`` > 0 moves the
+    exploration std linearly from ``expl_noise`` to ``expl_noise_final`` over that many
+    episodes after the warm-up (the trainer's ``exploration_std``); 0 keeps it constant.
     """
 
     actor_lr: jax.Array | float = 1e-4
@@ -80,6 +87,8 @@ class TD3Hparams:
     expl_noise: jax.Array | float = 0.4
     policy_noise: jax.Array | float = 0.2
     noise_clip: jax.Array | float = 0.5
+    expl_noise_final: jax.Array | float = 0.0
+    expl_noise_decay: jax.Array | float = 0.0
 
 
 def _torch_linear_init(fan_in: int):
@@ -93,14 +102,15 @@ def _torch_linear_init(fan_in: int):
     return init
 
 
-def _mlp(x: jax.Array, hidden: int, out_dim: int) -> jax.Array:
-    """in -> L -> 2L -> L -> out with ReLU; layers are named Dense_0..Dense_3.
+def _mlp(x: jax.Array, hidden: int, out_dim: int, layernorm: bool = False) -> jax.Array:
+    """in -> L -> 2L -> L -> out with ReLU; layers are named Dense_0..Dense_3 (with
+    ``layernorm``, LayerNorm_0..2 between each hidden Dense and its ReLU).
     Must be called inside a compact method."""
     for i, width in enumerate((hidden, 2 * hidden, hidden, out_dim)):
         init = _torch_linear_init(x.shape[-1])
         x = nn.Dense(width, kernel_init=init, bias_init=init)(x)
         if i < 3:
-            x = nn.relu(x)
+            x = nn.relu(nn.LayerNorm()(x) if layernorm else x)
     return x
 
 
@@ -119,10 +129,11 @@ class Critic(nn.Module):
     """Q(obs, action) -> shape ``obs.shape[:-1]`` (no trailing singleton)."""
 
     hidden: int
+    layernorm: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
-        return _mlp(jnp.concatenate([obs, action], axis=-1), self.hidden, 1)[..., 0]
+        return _mlp(jnp.concatenate([obs, action], axis=-1), self.hidden, 1, self.layernorm)[..., 0]
 
 
 @struct.dataclass
@@ -169,7 +180,7 @@ def init(key: jax.Array, cfg: TD3Config, obs_dim: int, act_dim: int) -> TD3State
     action = jnp.zeros((act_dim,))
     actor_params = Actor(cfg.hidden, act_dim).init(actor_key, obs)
     critic_keys = jax.random.split(critic_key, cfg.num_critics)
-    critic_params = jax.vmap(Critic(cfg.hidden).init, in_axes=(0, None, None))(critic_keys, obs, action)
+    critic_params = jax.vmap(Critic(cfg.hidden, cfg.critic_layernorm).init, in_axes=(0, None, None))(critic_keys, obs, action)
     # jnp.array copies, so online and target never share a buffer (safe to donate).
     copy = lambda tree: jax.tree.map(jnp.array, tree)
     return TD3State(
@@ -207,7 +218,7 @@ def random_action(key: jax.Array, shape) -> jax.Array:
 
 def critic_values(critic_params: Params, obs: jax.Array, action: jax.Array, cfg: TD3Config) -> jax.Array:
     """Q values of every critic, shape (num_critics, *obs.shape[:-1])."""
-    apply = Critic(cfg.hidden).apply
+    apply = Critic(cfg.hidden, cfg.critic_layernorm).apply
     return jax.vmap(apply, in_axes=(0, None, None))(critic_params, obs, action)
 
 
@@ -239,7 +250,7 @@ def _critic_loss(critic_params, batch, y, cfg):
 def _actor_loss(actor_params, critic_params, obs, cfg):
     """-mean Q_1(s, pi(s)); only the first critic drives the actor."""
     first_critic = jax.tree.map(lambda p: p[0], critic_params)
-    return -jnp.mean(Critic(cfg.hidden).apply(first_critic, obs, policy(actor_params, obs, cfg)))
+    return -jnp.mean(Critic(cfg.hidden, cfg.critic_layernorm).apply(first_critic, obs, policy(actor_params, obs, cfg)))
 
 
 def _soft_update(target, online, tau):

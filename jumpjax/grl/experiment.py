@@ -21,7 +21,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jumpjax import __version__
 from jumpjax.grl import run_logs, trainer
-from jumpjax.runs import checkpoint
+from jumpjax.runs import checkpoint, determinism
 from jumpjax.runs.run_config import RunConfig, apply_overrides
 from jumpjax.runs.run_dir import Agent, RunDir
 from jumpjax.jump.simulator import Simulator
@@ -33,7 +33,7 @@ def environment() -> dict:
     device = jax.devices()[0]
     return dict(jumpjax=__version__, jax=jax.__version__, mujoco=mujoco.__version__,
                 mjx=mujoco.__version__, python=platform.python_version(), backend=jax.default_backend(),
-                device=device.device_kind, device_count=jax.device_count())
+                device=device.device_kind, device_count=jax.device_count(), xla_flags=os.environ.get("XLA_FLAGS", ""))
 
 
 def _stack(trees):
@@ -46,6 +46,9 @@ class Experiment:
     def __init__(self, run: RunDir):
         self.run = run
         cfg, agents = run.cfg, run.agents
+        if cfg.train.deterministic and not determinism.enabled():
+            raise ValueError(f"train.deterministic is set but XLA_FLAGS lacks {determinism.FLAG}: use train.py "
+                             "--deterministic (or set the flag before JAX starts)")
         self.cfg, self.run_dir, self.agents = cfg, run.path, agents
         self.sim = Simulator(cfg.sim)
         accurate = cfg.train.eval_accurate and jax.config.jax_enable_x64 and cfg.sim.accurate() != cfg.sim

@@ -52,6 +52,11 @@ class AgentState:
 
 
 def make_hparams(cfg: RunConfig) -> Hparams:
+    h = cfg.td3_hparams
+    for name in ("expl_noise", "expl_noise_final", "expl_noise_decay"):
+        value = getattr(h, name)
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
     as_array = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float32), tree)
     return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast())
 
@@ -88,10 +93,21 @@ def targets_of(index, target_key, cfg: RunConfig):
     return jax.vmap(draw)(index.reshape(-1)).reshape(index.shape + (3,))
 
 
+def exploration_std(index, cfg: RunConfig, hp: Hparams):
+    """Exploration std of episodes ``index``: ``expl_noise``; with ``expl_noise_decay`` > 0 it moves
+    linearly to ``expl_noise_final`` over that many episodes after the warm-up, then stays there."""
+    h = hp.td3
+    progress = (index - cfg.train.random_episodes) / jnp.maximum(h.expl_noise_decay, 1.0)
+    progress = jnp.where(h.expl_noise_decay > 0, jnp.clip(progress, 0.0, 1.0), 0.0)
+    return h.expl_noise + (h.expl_noise_final - h.expl_noise) * progress.astype(jnp.result_type(h.expl_noise))
+
+
 def choose_actions(key, actor_params, index, cfg: RunConfig, hp: Hparams, obs):
-    """Uniform random for the run's first ``random_episodes`` episodes, then actor + noise."""
+    """Uniform random for the run's first ``random_episodes`` episodes, then actor + noise
+    (std ``exploration_std``)."""
     act_key, random_key = jax.random.split(key)
-    explored = td3.explore_action(act_key, actor_params, obs, hp.td3.expl_noise, cfg.td3)
+    noise_std = exploration_std(index, cfg, hp)[..., None]
+    explored = td3.explore_action(act_key, actor_params, obs, noise_std, cfg.td3)
     uniform = td3.random_action(random_key, explored.shape)
     return jnp.where((index < cfg.train.random_episodes)[:, None], uniform, explored)
 

@@ -40,6 +40,7 @@ class TrainConfig:
     eval_accurate: bool = True  # evaluate with sim.accurate() (needs 64-bit JAX), whatever trains
     eval_targets: str = "grid"  # the 726-point test grid, 'random:N:SEED' or a CSV file of x, y, z
     seed: int = 0
+    deterministic: bool = False  # XLA's deterministic GPU ops (jumpjax/runs/determinism.py; train.py --deterministic)
 
     def __post_init__(self):
         for name in ("episodes", "batch_jumps", "pool_steps", "random_episodes", "target_repeat", "buffer_capacity",
@@ -47,6 +48,8 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "random_episodes" else 1):
                 raise ValueError(f"train.{name} must be a positive int, got {value!r}")
+        if not isinstance(self.deterministic, bool):
+            raise ValueError(f"train.deterministic must be a bool, got {self.deterministic!r}")
         if not self.updates_per_episode >= 0:
             raise ValueError(f"train.updates_per_episode must be >= 0, got {self.updates_per_episode}")
 

@@ -1,0 +1,391 @@
+"""The accuracy study of issue 12 as one command: cells of `--set` overrides, seeds vmapped, a table.
+
+  python bench/sweep.py list                                            # the cells and their programs
+  python bench/sweep.py run --study runs/study --cells reference,twin --budget 25k --seeds 4
+  python bench/sweep.py summarise runs/study                            # the table, from the run dirs
+
+A cell is a set of config overrides (``STUDY``). Cells whose static overrides (those that change
+shapes or the program: critic mode, widths, batch size, updates per episode, ...) are the same
+form one *program*: one run directory where every cell's traced overrides (learning rates,
+noise) are agents next to the seeds, all vmapped in one compiled program. Each program runs in
+its own process (``_train``: ``Experiment`` as ``train.py`` uses it), then its final actors are
+evaluated on ``random:N:SEED`` too. ``summarise`` reads only the run directories (config.json,
+result.json, eval_random.json, study.json) and writes mean ± sample SD over the seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+RUN = "run"  # an override value resolved to the run's learned episodes (episodes - warm-up)
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One point of the study: a name and its overrides (``section.field`` -> value)."""
+
+    name: str
+    overrides: dict
+    note: str = ""
+
+
+# The study's cells (issue 12): one axis at a time away from the reference (the paper preset).
+STUDY = (
+    Cell("reference", {}, "the paper preset"),
+    Cell("twin", {"td3.critic": "twin"}, "clipped double-Q, target smoothing, grad clip 5"),
+    Cell("updates2", {"train.updates_per_episode": 2.0}),
+    Cell("layernorm", {"td3.critic_layernorm": True}, "LayerNorm in the critic's hidden layers"),
+    Cell("updates4", {"train.updates_per_episode": 4.0}),
+    Cell("normalize", {"train.normalize_obs": True}),
+    Cell("lr3e-4", {"td3.lr": 3e-4}, "both learning rates"),
+    Cell("noise0.2", {"td3.expl_noise": 0.2}),
+    Cell("noise_decay", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}, "0.4 -> 0.1 over the run"),
+    Cell("batch1024", {"td3.batch_size": 1024}),
+    Cell("repeat1", {"train.target_repeat": 1}),
+    Cell("width128", {"td3.hidden": 128}),
+    Cell("width512", {"td3.hidden": 512}),
+)
+FIRST = ("reference", "twin", "updates2", "layernorm")  # bench/gpu_sweep.sh's default
+
+# budget -> (preset, overrides, random evaluation targets); an integer budget is the paper preset
+# with that many episodes. "smoke" is a CPU check of the machinery, not a measurement.
+BUDGETS = {
+    "smoke": ("tiny", ["train.episodes=96"], 24),
+    "25k": ("paper", ["train.episodes=25000"], 500),
+    "100k": ("paper", [], 500),
+}
+
+
+def budget_config(budget: str, preset: str | None = None):
+    """(preset, overrides, random-target count) of a budget name or an episode count."""
+    if budget in BUDGETS:
+        name, overrides, n_random = BUDGETS[budget]
+        return preset or name, list(overrides), n_random
+    text = budget.lower().replace("k", "000")
+    if not text.isdigit() or int(text) < 1:
+        raise ValueError(f"unknown budget {budget!r}: one of {sorted(BUDGETS)} or a number of episodes (e.g. 50k)")
+    return preset or "paper", [f"train.episodes={int(text)}"], 500
+
+
+def find_cells(names: str | list[str] | None) -> list[Cell]:
+    """The named cells of ``STUDY`` in the order given (default: all)."""
+    if names is None:
+        return list(STUDY)
+    names = [n.strip() for n in names.split(",")] if isinstance(names, str) else list(names)
+    known = {c.name: c for c in STUDY}
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ValueError(f"unknown cells {unknown}; cells are: {', '.join(known)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"cells named twice: {names}")
+    return [known[n] for n in names]
+
+
+def is_traced(key: str) -> bool:
+    """Whether an override names a traced field (vmappable) rather than a static one."""
+    from jumpjax.runs.run_config import _resolve, _split_override
+
+    section, name, _ = _split_override(f"{key}=x")
+    return all(attr in ("td3_hparams", "sim_params") for attr, _, _ in _resolve(section, name))
+
+
+def split(cell: Cell) -> tuple[dict, dict]:
+    """(static, traced) overrides of a cell."""
+    static = {k: v for k, v in cell.overrides.items() if not is_traced(k)}
+    return static, {k: v for k, v in cell.overrides.items() if k not in static}
+
+
+def programs(cells: list[Cell]) -> list[dict]:
+    """Cells grouped by their static overrides, in first-appearance order: one program each."""
+    groups: dict[str, dict] = {}
+    for cell in cells:
+        static, traced = split(cell)
+        key = json.dumps(static, sort_keys=True)
+        group = groups.setdefault(key, dict(static=static, cells=[]))
+        if any(json.dumps(traced, sort_keys=True) == json.dumps(t, sort_keys=True) for _, t in group["cells"]):
+            raise ValueError(f"cell {cell.name!r} has the same overrides as another cell of its program")
+        group["cells"].append((cell.name, traced))
+    return [dict(g, name="+".join(n for n, _ in g["cells"])) for g in groups.values()]
+
+
+def _override_strings(overrides: dict) -> list[str]:
+    return [f"{k}={json.dumps(v) if isinstance(v, bool) else v}" for k, v in overrides.items()]
+
+
+def _resolve_run(overrides: dict, cfg) -> dict:
+    """Replaces the ``RUN`` token by the run's learned episodes."""
+    learned = float(max(cfg.train.episodes - cfg.train.random_episodes, 1))
+    return {k: (learned if v == RUN else v) for k, v in overrides.items()}
+
+
+# ---- running ------------------------------------------------------------------------------
+def run_study(study: str, cells: list[Cell], budget: str, seeds: int, preset: str | None = None,
+              deterministic: bool = False, tag: str = "", random_seed: int = 1, deadline_s: float | None = None,
+              min_program_s: float = 120.0, cache_dir: str | None = None, python: str = sys.executable) -> list[dict]:
+    """Trains every program of ``cells`` (one subprocess each) under ``study``; returns their records.
+
+    A program that is already complete (its result.json exists) is skipped; with ``deadline_s``
+    a program starts only if ``min_program_s`` remain and is stopped at the deadline.
+    """
+    if seeds < 1:
+        raise ValueError("--seeds must be >= 1")
+    preset_name, budget_overrides, n_random = budget_config(budget, preset)
+    start, records = time.monotonic(), []
+    cache_dir = cache_dir or os.path.join(tempfile.gettempdir(), "jumpjax-sweep-xla")
+    for group in programs(cells):
+        run_dir = os.path.join(study, group["name"] + (f"-{tag}" if tag else ""))
+        record = dict(program=group["name"], run_dir=run_dir)
+        if os.path.exists(os.path.join(run_dir, "result.json")):
+            print(f"[sweep] {run_dir}: complete, skipped", flush=True)
+            records.append(dict(record, status="skipped"))
+            continue
+        if os.path.exists(os.path.join(run_dir, "config.json")):
+            raise FileExistsError(f"{run_dir} holds an unfinished run; remove it to run the program again")
+        left = None if deadline_s is None else deadline_s - (time.monotonic() - start)
+        spec = dict(preset=preset_name, overrides=budget_overrides + _override_strings(group["static"]),
+                    cells=[dict(name=n, traced=t) for n, t in group["cells"]], seeds=seeds,
+                    budget=budget, deterministic=deterministic, random_targets=f"random:{n_random}:{random_seed}",
+                    cache_dir=cache_dir, run_dir=run_dir)
+        os.makedirs(run_dir, exist_ok=True)
+        if left is not None and left < min_program_s:
+            print(f"[sweep] {run_dir}: not started, {left:.0f} s left before the deadline", flush=True)
+            with open(os.path.join(run_dir, "study.json"), "w") as f:
+                json.dump(dict(spec, status="not started"), f, indent=2)
+            records.append(dict(record, status="not started"))
+            continue
+        with open(os.path.join(run_dir, "study.json"), "w") as f:
+            json.dump(dict(spec, status="started"), f, indent=2)
+        print(f"[sweep] {run_dir}: {len(group['cells'])} cell(s) x {seeds} seeds, budget {budget}", flush=True)
+        t = time.monotonic()
+        with open(os.path.join(run_dir, "train.log"), "w") as log:
+            try:
+                rc = subprocess.run([python, os.path.abspath(__file__), "_train", run_dir], stdout=log,
+                                    stderr=subprocess.STDOUT, timeout=left, cwd=ROOT).returncode
+            except subprocess.TimeoutExpired:
+                rc = "timeout"
+        wall = time.monotonic() - t
+        status = "done" if rc == 0 else f"failed ({rc})"
+        with open(os.path.join(run_dir, "study.json"), "w") as f:
+            json.dump(dict(spec, status=status, wall_s=wall), f, indent=2)
+        print(f"[sweep] {run_dir}: {status} after {wall:.0f} s", flush=True)
+        records.append(dict(record, status=status, wall_s=wall))
+    return records
+
+
+def _train(run_dir: str) -> int:
+    """One program: the child process of ``run_study`` (reads run_dir/study.json)."""
+    with open(os.path.join(run_dir, "study.json")) as f:
+        spec = json.load(f)
+    from jumpjax.runs import determinism
+
+    if spec["deterministic"]:
+        determinism.enable()  # before JAX starts its backend
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    from jumpjax.grl import trainer
+    from jumpjax.grl.experiment import Experiment
+    from jumpjax.runs import xla_cache
+    from jumpjax.runs.run_config import make_config
+    from jumpjax.task.targets import load_targets
+
+    xla_cache.enable(spec["cache_dir"])
+    overrides = spec["overrides"] + (["train.deterministic=true"] if spec["deterministic"] else [])
+    cfg = make_config(spec["preset"], overrides, backend=jax.default_backend())
+    combos = [_resolve_run(c["traced"], cfg) for c in spec["cells"]]
+    experiment = Experiment.create(cfg, run_dir, list(range(spec["seeds"])), combos)
+    result = experiment.train(progress=False)
+    print(f"compile {result['compile_s']:.1f} s, training {result['train_s']:.1f} s", flush=True)
+    targets = load_targets(spec["random_targets"])
+    t = time.perf_counter()
+    evaluate = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(experiment.eval_sim, cfg, p, h, targets)["summary"]))
+    summary = jax.device_get(evaluate(experiment.state.agent.actor_params, experiment.hparams))
+    with open(os.path.join(run_dir, "eval_random.json"), "w") as f:
+        json.dump(dict(targets=spec["random_targets"], seconds=time.perf_counter() - t,
+                       eval={k: np.asarray(v).tolist() for k, v in summary.items()}), f, indent=2)
+    return 0
+
+
+# ---- summarising ----------------------------------------------------------------------------
+METRICS = ("front_mean_rpe", "back_mean_rpe", "n_feasible")
+
+
+def _mean_sd(values: list[float]) -> tuple[float, float]:
+    """Mean and sample SD (n - 1; NaN for one value)."""
+    values = [float(v) for v in values]
+    return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else math.nan)
+
+
+def _read_json(path):
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def _cells_of(run, study: dict | None) -> list[tuple[str, list[int]]]:
+    """(cell name, agent indices) of a run dir: from study.json, else one cell per distinct overrides."""
+    names, members = [], {}
+    for i, agent in enumerate(run.agents):
+        key = json.dumps(agent.overrides, sort_keys=True)
+        if key not in members:
+            members[key] = []
+            names.append(key)
+        members[key].append(i)
+    if study is not None:
+        out = []
+        for cell in study["cells"]:
+            traced = _resolve_run(cell["traced"], run.cfg)
+            key = json.dumps({k: v for k, v in traced.items()}, sort_keys=True)
+            if key not in members:
+                raise ValueError(f"{run.path}: no agents with the overrides of cell {cell['name']!r} ({key})")
+            out.append((cell["name"], members[key]))
+        return out
+    base = os.path.basename(os.path.normpath(run.path))
+    return [(base if key == "{}" else f"{base} {key}", members[key]) for key in names]
+
+
+def collect(study: str) -> list[dict]:
+    """One row per (run dir, cell) under ``study`` (or ``study`` itself if it is a run dir)."""
+    from jumpjax.runs.run_dir import RunDir
+
+    if not os.path.isdir(study):
+        raise FileNotFoundError(f"{study} is not a directory")
+    dirs = [study] if os.path.exists(os.path.join(study, "config.json")) else sorted(
+        os.path.join(study, d) for d in os.listdir(study)
+        if os.path.exists(os.path.join(study, d, "config.json")) or os.path.exists(os.path.join(study, d, "study.json")))
+    if not dirs:
+        raise ValueError(f"{study} holds no run directories (no */config.json)")
+    rows = []
+    for path in dirs:
+        spec = _read_json(os.path.join(path, "study.json"))
+        if not os.path.exists(os.path.join(path, "config.json")):
+            for cell in spec["cells"]:
+                rows.append(dict(cell=cell["name"], run_dir=path, status=spec.get("status", "not started"), seeds=0))
+            continue
+        run = RunDir(path)
+        result = _read_json(os.path.join(path, "result.json"))
+        random = _read_json(os.path.join(path, "eval_random.json"))
+        status = (spec or {}).get("status", "done" if result else "incomplete")
+        if result is None or not result.get("eval"):
+            status = status if status != "done" else "incomplete"
+        for name, agents in _cells_of(run, spec):
+            row = dict(cell=name, run_dir=path, status=status, seeds=len(agents),
+                       episodes=result["episodes"] if result else None, eval_targets=run.cfg.train.eval_targets,
+                       compile_s=result["compile_s"] if result else None, train_s=result["train_s"] if result else None,
+                       wall_s=(spec or {}).get("wall_s"), cells_in_program=len(_cells_of(run, spec)),
+                       device=run.environment.get("device"), deterministic=run.cfg.train.deterministic,
+                       random_targets=random["targets"] if random else None)
+            for prefix, source in (("grid", result), ("random", random)):
+                for metric in METRICS:
+                    if source and source.get("eval"):
+                        values = [source["eval"][metric][i] for i in agents]
+                        row[f"{prefix}_{metric}"] = _mean_sd(values)
+                        row[f"{prefix}_{metric}_values"] = values
+            rows.append(row)
+    return rows
+
+
+def _pm(pair, digits):
+    if pair is None:
+        return "–"
+    mean, sd = pair
+    return f"{mean:.{digits}f} ± {sd:.{digits}f}" if math.isfinite(sd) else f"{mean:.{digits}f}"
+
+
+def _seconds(x):
+    return "–" if x is None else f"{x:.0f}"
+
+
+def markdown(rows: list[dict]) -> str:
+    """The study table (mean ± sample SD over seeds)."""
+    grid = rows[0].get("eval_targets") or "grid"
+    random = next((r["random_targets"] for r in rows if r.get("random_targets")), "random")
+    head = ["cell", "seeds", "episodes", f"front % ({grid})", f"back % ({grid})", f"≤ 10 % ({grid})",
+            f"front % ({random})", f"back % ({random})", f"≤ 10 % ({random})", "compile s", "train s",
+            "program wall s", "status"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        shared = f" ({r['cells_in_program']} cells)" if r.get("cells_in_program", 1) > 1 else ""
+        cells = [r["cell"] + (" [det]" if r.get("deterministic") else ""), str(r["seeds"]), str(r.get("episodes") or "–")]
+        for prefix in ("grid", "random"):
+            cells += [_pm(r.get(f"{prefix}_front_mean_rpe"), 1), _pm(r.get(f"{prefix}_back_mean_rpe"), 1),
+                      _pm(r.get(f"{prefix}_n_feasible"), 0)]
+        cells += [_seconds(r.get("compile_s")), _seconds(r.get("train_s")), _seconds(r.get("wall_s")) + shared,
+                  r["status"]]
+        lines.append("| " + " | ".join(cells) + " |")
+    devices = sorted({r["device"] for r in rows if r.get("device")})
+    lines += ["", f"Mean ± sample SD over seeds; device: {', '.join(devices) or 'unknown'}. Cells of one program "
+              "share its compile, training and wall clock (the whole process, evaluations included)."]
+    return "\n".join(lines) + "\n"
+
+
+def summarise(study: str, out: str | None = None) -> str:
+    text = markdown(collect(study))
+    if out:
+        with open(out, "w") as f:
+            f.write(text)
+    return text
+
+
+# ---- CLI ------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="the study's cells and their programs")
+    run = sub.add_parser("run", help="train the cells' programs under a study directory")
+    run.add_argument("--study", required=True, help="the study directory (one run dir per program)")
+    run.add_argument("--cells", default=",".join(FIRST), help=f"comma-separated cell names (default {','.join(FIRST)})")
+    run.add_argument("--budget", default="25k", help=f"{', '.join(BUDGETS)} or a number of episodes (default 25k)")
+    run.add_argument("--seeds", type=int, default=4)
+    run.add_argument("--preset", default=None, help="override the budget's preset (e.g. fast)")
+    run.add_argument("--deterministic", action="store_true", help="XLA's deterministic GPU ops in every program")
+    run.add_argument("--tag", default="", help="suffix of the run dirs (repeats of the same cells)")
+    run.add_argument("--random-seed", type=int, default=1, help="seed of the random:N:SEED evaluation targets")
+    run.add_argument("--deadline-s", type=float, default=None, help="stop starting or running programs after this")
+    run.add_argument("--cache-dir", default=None, help="XLA compilation cache shared by the programs")
+    summ = sub.add_parser("summarise", help="the table, from the run directories")
+    summ.add_argument("study")
+    summ.add_argument("--out", default=None, help="also write the markdown here")
+    train = sub.add_parser("_train", help=argparse.SUPPRESS)
+    train.add_argument("run_dir")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "list":
+            for group in programs(list(STUDY)):
+                static = " ".join(_override_strings(group["static"])) or "(reference statics)"
+                print(f"program {group['name']}: {static}")
+                for name, traced in group["cells"]:
+                    note = next(c.note for c in STUDY if c.name == name)
+                    print(f"  cell {name}: {' '.join(_override_strings(traced)) or '-'}" + (f"  # {note}" if note else ""))
+        elif args.command == "run":
+            records = run_study(args.study, find_cells(args.cells), args.budget, args.seeds, args.preset,
+                                args.deterministic, args.tag, args.random_seed, args.deadline_s, cache_dir=args.cache_dir)
+            return 0 if all(r["status"] in ("done", "skipped") for r in records) else 1
+        elif args.command == "summarise":
+            print(summarise(args.study, args.out), end="")
+        else:
+            return _train(args.run_dir)
+    except (ValueError, FileNotFoundError, FileExistsError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

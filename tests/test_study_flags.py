@@ -1,0 +1,183 @@
+"""The accuracy study's flags (issue 12) change what they name and nothing else: LayerNorm in the
+critic (off: today's critic, bit for bit) and the decaying exploration noise (off: today's
+constant std, bit for bit), each checked against a recomputation written out here."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jumpjax.agents import td3
+from jumpjax.grl import trainer
+from jumpjax.runs.run_config import make_config
+
+OBS_DIM, ACT_DIM, HIDDEN, BATCH = 6, 5, 4, 16
+PLAIN = td3.TD3Config(hidden=HIDDEN)
+NORMED = td3.TD3Config(hidden=HIDDEN, critic_layernorm=True)
+
+
+def _batch(seed):
+    rng = np.random.default_rng(seed)
+    batch = dict(obs=rng.normal(size=(BATCH, OBS_DIM)), action=rng.uniform(-1, 1, (BATCH, ACT_DIM)),
+                 reward=rng.normal(size=BATCH), next_obs=rng.normal(size=(BATCH, OBS_DIM)), done=np.ones(BATCH))
+    return {k: jnp.asarray(v, jnp.float32) for k, v in batch.items()}
+
+
+def _dense_layers(params):
+    p = params["params"]
+    return [(p[f"Dense_{i}"]["kernel"], p[f"Dense_{i}"]["bias"]) for i in range(4)]
+
+
+def reference_q(params, obs, action):
+    """Today's critic written out: 4 Dense layers, ReLU after the first three (jnp, float32)."""
+    x = jnp.concatenate([obs, action], axis=-1)
+    for i, (w, b) in enumerate(_dense_layers(params)):
+        x = x @ w + b
+        x = jnp.maximum(x, 0.0) if i < 3 else x
+    return x[..., 0]
+
+
+def numpy_layernorm_q(params, obs, action, eps=1e-6):
+    """The LayerNorm critic in float64 numpy: Dense -> (x - mean) / sqrt(var + eps) * scale + bias -> ReLU."""
+    p = jax.tree.map(lambda a: np.asarray(a, np.float64), params)["params"]
+    x = np.concatenate([np.asarray(obs, np.float64), np.asarray(action, np.float64)], axis=-1)
+    for i in range(4):
+        x = x @ p[f"Dense_{i}"]["kernel"] + p[f"Dense_{i}"]["bias"]
+        if i < 3:
+            ln = p[f"LayerNorm_{i}"]
+            x = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + eps) * ln["scale"] + ln["bias"]
+            x = np.maximum(x, 0.0)
+    return x[..., 0]
+
+
+def first(tree):
+    return jax.tree.map(lambda a: a[0], tree)
+
+
+@jax.jit
+def reference_critic_step(state, batch, lr, discount):
+    """Today's single-critic TD3 step written out: y = r + discount (1 - done) Q'(s', pi'(s')),
+    MSE, Adam direction, p - lr d (step 0: no actor update)."""
+    critic, target = first(state.critic_params), first(state.target_critic_params)
+    next_action = td3.Actor(HIDDEN, ACT_DIM).apply(state.target_actor_params, batch["next_obs"])
+    y = batch["reward"] + discount * (1.0 - batch["done"]) * reference_q(target, batch["next_obs"], next_action)
+    loss = lambda c: jnp.mean((reference_q(c, batch["obs"], batch["action"]) - y) ** 2)
+    grads = jax.grad(loss)(critic)
+    direction, _ = optax.scale_by_adam().update(grads, optax.scale_by_adam().init(critic), critic)
+    return jax.tree.map(lambda p, d: p - lr * d, critic, direction)
+
+
+_init = jax.jit(td3.init, static_argnums=(1, 2, 3))
+_values = jax.jit(td3.critic_values, static_argnums=3)
+_update = jax.jit(td3.update, static_argnums=3)
+
+
+def test_layernorm_off_is_todays_critic_bit_for_bit():
+    """Default config: the critic's parameters are the 4 Dense layers only, its values equal the
+    written-out reference critic exactly, and one update step equals the written-out step."""
+    assert td3.TD3Config().critic_layernorm is False
+    state = _init(jax.random.key(0), PLAIN, OBS_DIM, ACT_DIM)
+    assert sorted(first(state.critic_params)["params"]) == [f"Dense_{i}" for i in range(4)]
+    batch = _batch(1)
+    q = _values(state.critic_params, batch["obs"], batch["action"], PLAIN)
+    np.testing.assert_array_equal(q[0], jax.jit(reference_q)(first(state.critic_params), batch["obs"], batch["action"]))
+    hp = td3.TD3Hparams(critic_lr=1e-2)  # large enough that every parameter moves
+    batch = dict(batch, done=jnp.asarray(np.arange(BATCH) % 2, jnp.float32))  # the bootstrap term too
+    new, _ = _update(state, batch, jax.random.key(2), PLAIN, hp)
+    expected = reference_critic_step(state, batch, jnp.float32(1e-2), jnp.float32(0.99))
+    # the two programs fuse differently, so the step agrees to float32 round-off (seen: 1 ulp)
+    for a, b in zip(jax.tree.leaves(first(new.critic_params)), jax.tree.leaves(expected), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    assert not np.allclose(first(new.critic_params)["params"]["Dense_0"]["kernel"],
+                           first(state.critic_params)["params"]["Dense_0"]["kernel"])
+
+
+def test_layernorm_on_normalises_the_critic_only():
+    """LayerNorm adds scale/bias after each hidden layer of the critic: the Dense weights, the actor
+    and its targets start the same as without it; the values follow the written-out LayerNorm MLP."""
+    key = jax.random.key(3)
+    plain, normed = _init(key, PLAIN, OBS_DIM, ACT_DIM), _init(key, NORMED, OBS_DIM, ACT_DIM)
+    p = first(normed.critic_params)["params"]
+    assert sorted(p) == [f"Dense_{i}" for i in range(4)] + [f"LayerNorm_{i}" for i in range(3)]
+    for i, width in enumerate((HIDDEN, 2 * HIDDEN, HIDDEN)):
+        np.testing.assert_array_equal(p[f"LayerNorm_{i}"]["scale"], np.ones(width))
+        np.testing.assert_array_equal(p[f"LayerNorm_{i}"]["bias"], np.zeros(width))
+    for i in range(4):
+        for leaf in ("kernel", "bias"):
+            np.testing.assert_array_equal(p[f"Dense_{i}"][leaf], first(plain.critic_params)["params"][f"Dense_{i}"][leaf])
+    for a, b in zip(jax.tree.leaves((plain.actor_params, plain.target_actor_params)),
+                    jax.tree.leaves((normed.actor_params, normed.target_actor_params)), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # perturbed LayerNorm parameters, so that scale and bias are exercised
+    rng = np.random.default_rng(4)
+    critic = jax.tree.map(lambda a: a + 0.3 * rng.normal(size=a.shape).astype(a.dtype), first(normed.critic_params))
+    batch = _batch(5)
+    q = _values(jax.tree.map(lambda a: a[None], critic), batch["obs"], batch["action"], NORMED)[0]
+    np.testing.assert_allclose(q, numpy_layernorm_q(critic, batch["obs"], batch["action"]), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(q, jax.jit(reference_q)(critic, batch["obs"], batch["action"]), atol=1e-3)
+    new, _ = _update(normed, batch, jax.random.key(6), NORMED, td3.TD3Hparams(critic_lr=1e-2))
+    moved = first(new.critic_params)["params"]["LayerNorm_1"]["scale"]
+    assert np.all(np.isfinite(moved)) and not np.array_equal(moved, np.ones(2 * HIDDEN))
+
+
+def test_layernorm_is_a_config_field_and_checked():
+    cfg = make_config("tiny", ["td3.critic_layernorm=true"])
+    assert cfg.td3.critic_layernorm is True and make_config("tiny").td3.critic_layernorm is False
+    with pytest.raises(ValueError, match="critic_layernorm must be a bool"):
+        td3.TD3Config(critic_layernorm=1)
+    with pytest.raises(ValueError, match="bad value for td3.critic_layernorm"):
+        make_config("tiny", ["td3.critic_layernorm=maybe"])
+
+
+def expected_std(index, warm, start, final, decay):
+    """Linear schedule from ``start`` at the end of the warm-up to ``final`` ``decay`` episodes later."""
+    if decay == 0:
+        return np.full(index.shape, start)
+    return start + (final - start) * np.clip((index - warm) / decay, 0.0, 1.0)
+
+
+def test_exploration_std_schedule():
+    index = jnp.arange(0, 5000, 7)
+    warm = 1000
+    for overrides, (start, final, decay) in [([], (0.4, 0.0, 0.0)),
+                                             (["td3.expl_noise_final=0.05"], (0.4, 0.05, 0.0)),
+                                             (["td3.expl_noise_final=0.1", "td3.expl_noise_decay=2000"], (0.4, 0.1, 2000)),
+                                             (["td3.expl_noise=0.2", "td3.expl_noise_decay=3000"], (0.2, 0.0, 3000))]:
+        cfg = make_config("tiny", [f"train.random_episodes={warm}", *overrides])
+        std = np.asarray(trainer.exploration_std(index, cfg, trainer.make_hparams(cfg)))
+        np.testing.assert_allclose(std, expected_std(np.asarray(index), warm, start, final, decay), rtol=1e-6, atol=1e-7)
+        if decay == 0:  # no decay: exactly the constant std, whatever expl_noise_final says
+            assert np.all(std == np.float32(start))
+
+
+def test_decaying_noise_changes_only_the_noise_of_learned_episodes():
+    warm, n = 600, 3000
+    base = make_config("tiny", [f"train.random_episodes={warm}"])
+    obs = trainer.Observation.of(base).at_start(jnp.tile(jnp.array([[0.2, 0.1, 0.3]]), (n, 1)))
+    index = jnp.arange(n)
+    actor = td3.init(jax.random.PRNGKey(0), base.td3, trainer.OBS_DIM, trainer.ACT_DIM).actor_params
+    key = jax.random.PRNGKey(7)
+
+    def act(*overrides):
+        cfg = make_config("tiny", [f"train.random_episodes={warm}", *overrides])
+        return np.asarray(trainer.choose_actions(key, actor, index, cfg, trainer.make_hparams(cfg), obs))
+
+    default = act()
+    np.testing.assert_array_equal(act("td3.expl_noise_final=0.05"), default)  # no decay: final is unused
+    decayed = act("td3.expl_noise_final=0.1", "td3.expl_noise_decay=1500")
+    np.testing.assert_array_equal(decayed[:warm], default[:warm])  # the uniform warm-up is untouched
+    pi = np.asarray(td3.policy(actor, obs, base.td3))
+    ratio = expected_std(np.arange(n), warm, 0.4, 0.1, 1500)[:, None] / 0.4
+    inside = (np.abs(default) < 1) & (np.abs(decayed) < 1)
+    inside[:warm] = False
+    # the same normal draws, scaled by std(j) / 0.4 (clipping aside)
+    np.testing.assert_allclose((decayed - pi)[inside], ((default - pi) * ratio)[inside], atol=2e-6)
+    late = np.arange(n) >= warm + 1500
+    assert 0.08 < np.std((decayed - pi)[late & inside.all(1)]) < 0.12
+
+
+@pytest.mark.parametrize("override", ["td3.expl_noise_decay=-1", "td3.expl_noise_final=nan", "td3.expl_noise=-0.1"])
+def test_bad_noise_schedule_is_rejected(override):
+    with pytest.raises(ValueError, match="must be a finite number >= 0"):
+        trainer.make_hparams(make_config("tiny", [override]))

@@ -1,0 +1,158 @@
+"""bench/sweep.py: the study's grouping into programs, and the summariser recomputing a hand-made
+table from fake run directories (numbers written by the test, statistics computed here)."""
+
+import importlib.util
+import json
+import os
+import re
+import sys
+
+import numpy as np
+import pytest
+
+from jumpjax.runs.run_config import make_config
+from jumpjax.runs.run_dir import Agent, RunDir
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _load_sweep():
+    spec = importlib.util.spec_from_file_location("bench_sweep", os.path.join(ROOT, "bench", "sweep.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+sweep = _load_sweep()
+
+# per agent: front, back, feasible on the grid, then on the random targets
+REFERENCE = dict(grid=[(18.8, 16.8, 327), (20.1, 15.2, 301), (23.7, 19.0, 290)],
+                 random=[(17.0, 18.0, 250), (19.5, 16.5, 240), (22.0, 20.5, 231)])
+LR = dict(grid=[(15.0, 14.0, 350), (16.5, 13.1, 362), (14.2, 15.5, 371)],
+          random=[(14.0, 15.0, 280), (15.5, 14.5, 275), (16.0, 13.0, 290)])
+TWIN = dict(grid=[(30.0, 25.0, 200), (28.0, 27.5, 210)])
+
+
+def _write_program(path, cfg, cells, numbers, wall_s, random_spec="random:500:1"):
+    """A finished run dir as bench/sweep.py leaves it: config.json, result.json, eval_random.json, study.json."""
+    agents = [Agent(seed, traced) for _, traced in cells for seed in range(len(numbers[0]["grid"]))]
+    RunDir.create(str(path), cfg, agents, dict(device="Fake GPU"))
+    ev = {k: [] for k in sweep.METRICS}
+    rv = {k: [] for k in sweep.METRICS}
+    for cell in numbers:
+        for (f, b, n) in cell["grid"]:
+            ev["front_mean_rpe"].append(f), ev["back_mean_rpe"].append(b), ev["n_feasible"].append(n)
+        for (f, b, n) in cell.get("random", []):
+            rv["front_mean_rpe"].append(f), rv["back_mean_rpe"].append(b), rv["n_feasible"].append(n)
+    with open(path / "result.json", "w") as f:
+        json.dump(dict(episodes=cfg.train.episodes, compile_s=55.0, train_s=150.0, episodes_per_s=1.0, eval=ev), f)
+    if rv["n_feasible"]:
+        with open(path / "eval_random.json", "w") as f:
+            json.dump(dict(targets=random_spec, seconds=3.0, eval=rv), f)
+    with open(path / "study.json", "w") as f:
+        json.dump(dict(cells=[dict(name=n, traced=t) for n, t in cells], status="done", wall_s=wall_s), f)
+
+
+def _expected(values):
+    values = np.asarray(values, float)
+    return values.mean(), values.std(ddof=1)
+
+
+def _table(text):
+    """cell name -> list of the row's cells, from the markdown table."""
+    rows = {}
+    for line in text.splitlines():
+        if line.startswith("| ") and not line.startswith("| cell"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[0]] = cells
+    return rows
+
+
+def test_summariser_recomputes_a_hand_made_two_cell_table(tmp_path, capsys):
+    study = tmp_path / "study"
+    study.mkdir()
+    cfg = make_config("tiny")
+    _write_program(study / "reference+lr3e-4", cfg, [("reference", {}), ("lr3e-4", {"td3.lr": 3e-4})],
+                   [REFERENCE, LR], wall_s=312.4)
+    assert sweep.main(["summarise", str(study), "--out", str(tmp_path / "table.md")]) == 0
+    text = capsys.readouterr().out
+    assert (tmp_path / "table.md").read_text() == text
+    rows = _table(text)
+    assert set(rows) == {"reference", "lr3e-4"}
+    for name, numbers in (("reference", REFERENCE), ("lr3e-4", LR)):
+        row = rows[name]
+        assert row[1] == "3" and row[2] == str(cfg.train.episodes)
+        for offset, source in ((3, "grid"), (6, "random")):
+            for k, digits in enumerate((1, 1, 0)):
+                mean, sd = _expected([agent[k] for agent in numbers[source]])
+                assert row[offset + k] == f"{mean:.{digits}f} ± {sd:.{digits}f}", (name, source, k, row)
+        assert row[-4:] == ["55", "150", "312 (2 cells)", "done"]
+    # the numbers behind the table, unrounded
+    collected = {r["cell"]: r for r in sweep.collect(str(study))}
+    mean, sd = _expected([a[0] for a in LR["grid"]])
+    np.testing.assert_allclose(collected["lr3e-4"]["grid_front_mean_rpe"], (mean, sd), rtol=1e-12)
+    assert "random:500:1" in text and "Fake GPU" in text
+
+
+def test_summariser_rows_per_program_single_seed_and_unfinished(tmp_path):
+    study = tmp_path / "study"
+    study.mkdir()
+    _write_program(study / "twin", make_config("tiny", ["td3.critic=twin"]), [("twin", {})], [TWIN], wall_s=99.0)
+    _write_program(study / "width128", make_config("tiny", ["td3.hidden=128"]), [("width128", {})],
+                   [dict(grid=[(40.0, 41.0, 100)])], wall_s=50.0)
+    (study / "layernorm").mkdir()  # a program the deadline left out
+    (study / "layernorm" / "study.json").write_text(json.dumps(dict(cells=[dict(name="layernorm", traced={})],
+                                                                     status="not started")))
+    rows = _table(sweep.summarise(str(study)))
+    mean, sd = _expected([a[1] for a in TWIN["grid"]])
+    assert rows["twin"][4] == f"{mean:.1f} ± {sd:.1f}" and rows["twin"][6] == "–"  # no random evaluation
+    assert rows["width128"][3] == "40.0"  # one seed: no SD
+    assert rows["layernorm"][-1] == "not started" and rows["layernorm"][1] == "0"
+
+
+def test_summariser_reads_a_plain_train_py_run_dir(tmp_path):
+    """A run of train.py --sweep (no study.json): one cell per distinct agent overrides."""
+    run = tmp_path / "plain"
+    cfg = make_config("tiny")
+    RunDir.create(str(run), cfg, [Agent(0, {}), Agent(1, {}), Agent(0, {"td3.tau": 0.01}), Agent(1, {"td3.tau": 0.01})], {})
+    (run / "result.json").write_text(json.dumps(dict(episodes=144, compile_s=1.0, train_s=2.0, eval=dict(
+        front_mean_rpe=[10.0, 12.0, 30.0, 34.0], back_mean_rpe=[1.0, 2.0, 3.0, 4.0], n_feasible=[5, 7, 9, 13]))))
+    rows = {r["cell"]: r for r in sweep.collect(str(run))}
+    assert set(rows) == {"plain", 'plain {"td3.tau": 0.01}'}
+    np.testing.assert_allclose(rows["plain"]["grid_front_mean_rpe"], (11.0, np.sqrt(2.0)))
+    np.testing.assert_allclose(rows['plain {"td3.tau": 0.01}']["grid_n_feasible"], (11.0, np.sqrt(8.0)))
+
+
+def test_cells_group_into_programs_by_their_static_overrides():
+    groups = sweep.programs(sweep.find_cells("reference,twin,lr3e-4,noise_decay,layernorm"))
+    assert [g["name"] for g in groups] == ["reference+lr3e-4+noise_decay", "twin", "layernorm"]
+    assert groups[0]["static"] == {} and groups[0]["cells"][1] == ("lr3e-4", {"td3.lr": 3e-4})
+    assert groups[1]["static"] == {"td3.critic": "twin"} and groups[2]["static"] == {"td3.critic_layernorm": True}
+    assert sweep.is_traced("td3.lr") and sweep.is_traced("sim.kp") and not sweep.is_traced("train.updates_per_episode")
+    # every cell's overrides are valid config fields
+    for cell in sweep.STUDY:
+        make_config("tiny", [f"{k}={1.0 if v == sweep.RUN else v}" for k, v in cell.overrides.items()])
+
+
+def test_budgets_and_bad_input():
+    assert sweep.budget_config("100k") == ("paper", [], 500)
+    assert sweep.budget_config("50k", "fast") == ("fast", ["train.episodes=50000"], 500)
+    assert sweep.budget_config("smoke")[0] == "tiny"
+    with pytest.raises(ValueError, match="unknown budget"):
+        sweep.budget_config("lots")
+    with pytest.raises(ValueError, match="unknown cells"):
+        sweep.find_cells("reference,bogus")
+    with pytest.raises(ValueError, match="no run directories"):
+        sweep.collect(str(ROOT + "/bench"))
+    assert re.search("unknown cells", _cli_error(["run", "--study", "/tmp/x", "--cells", "nope"]))
+
+
+def _cli_error(argv):
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert sweep.main(argv) == 2
+    return err.getvalue()
