@@ -181,3 +181,53 @@ def test_decaying_noise_changes_only_the_noise_of_learned_episodes():
 def test_bad_noise_schedule_is_rejected(override):
     with pytest.raises(ValueError, match="must be a finite number >= 0"):
         trainer.make_hparams(make_config("tiny", [override]))
+
+
+# ---- deterministic GPU ops ------------------------------------------------------------------
+def test_deterministic_flag_is_read_from_xla_flags():
+    from jumpjax.runs import determinism
+
+    assert determinism.FLAG == "--xla_gpu_deterministic_ops=true"
+    assert determinism.enabled("--xla_gpu_deterministic_ops=true")
+    assert determinism.enabled("--xla_force_host_platform_device_count=2 --xla_gpu_deterministic_ops=1")
+    assert not determinism.enabled("")
+    assert not determinism.enabled("--xla_gpu_deterministic_ops=true --xla_gpu_deterministic_ops=false")  # last wins
+    assert not determinism.enabled("--xla_gpu_exclude_nondeterministic_ops=true")
+
+
+def test_enable_appends_the_flag_once_or_refuses_after_the_backend_started(monkeypatch):
+    from jumpjax.runs import determinism
+
+    jax.devices()  # the test process's backend has started
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_thunk_runtime=true")
+    with pytest.raises(RuntimeError, match="already started"):
+        determinism.enable()
+    monkeypatch.setattr(determinism, "_backend_started", lambda: False)
+    determinism.enable()
+    determinism.enable()
+    import os
+
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_use_thunk_runtime=true --xla_gpu_deterministic_ops=true"
+
+
+def test_deterministic_runs_are_recorded_and_need_the_flag(tmp_path, monkeypatch, capsys):
+    import json
+
+    import train as train_cli
+    from jumpjax.grl.experiment import Experiment
+    from jumpjax.runs import determinism
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    jax.devices()  # the backend has started
+    # train.py --deterministic in a process whose backend already runs: a clear error, nothing written
+    assert train_cli.main(["--preset", "tiny", "--deterministic", "--run-dir", str(tmp_path / "a")]) == 2
+    assert "already started" in capsys.readouterr().err and not (tmp_path / "a").exists()
+    cfg = make_config("tiny", ["train.deterministic=true"])
+    with pytest.raises(ValueError, match="XLA_FLAGS lacks --xla_gpu_deterministic_ops=true"):
+        Experiment.create(cfg, str(tmp_path / "b"), [0], [{}])
+    assert not (tmp_path / "b").exists()
+    monkeypatch.setenv("XLA_FLAGS", determinism.FLAG)
+    Experiment.create(cfg, str(tmp_path / "c"), [0], [{}])
+    saved = json.loads((tmp_path / "c" / "config.json").read_text())
+    assert saved["train"]["deterministic"] is True and saved["environment"]["xla_flags"] == determinism.FLAG
+    assert train_cli._saved_deterministic(str(tmp_path / "c")) and not make_config("tiny").train.deterministic

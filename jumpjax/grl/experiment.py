@@ -36,6 +36,12 @@ def environment() -> dict:
                 device=device.device_kind, device_count=jax.device_count(), xla_flags=os.environ.get("XLA_FLAGS", ""))
 
 
+def _check_deterministic(cfg: RunConfig):
+    if cfg.train.deterministic and not determinism.enabled():
+        raise ValueError(f"train.deterministic is set but XLA_FLAGS lacks {determinism.FLAG}: use train.py "
+                         "--deterministic (or set the flag before JAX starts)")
+
+
 def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
@@ -46,9 +52,7 @@ class Experiment:
     def __init__(self, run: RunDir):
         self.run = run
         cfg, agents = run.cfg, run.agents
-        if cfg.train.deterministic and not determinism.enabled():
-            raise ValueError(f"train.deterministic is set but XLA_FLAGS lacks {determinism.FLAG}: use train.py "
-                             "--deterministic (or set the flag before JAX starts)")
+        _check_deterministic(cfg)
         self.cfg, self.run_dir, self.agents = cfg, run.path, agents
         self.sim = Simulator(cfg.sim)
         accurate = cfg.train.eval_accurate and jax.config.jax_enable_x64 and cfg.sim.accurate() != cfg.sim
@@ -63,6 +67,7 @@ class Experiment:
     # ---- construction -------------------------------------------------------------------
     @staticmethod
     def create(cfg: RunConfig, run_dir: str, seeds: list[int], sweep: list[dict]) -> "Experiment":
+        _check_deterministic(cfg)
         agents = [Agent(seed, combo) for combo in sweep for seed in seeds]
         return Experiment(RunDir.create(run_dir, cfg, agents, environment()))
 
