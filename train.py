@@ -5,6 +5,7 @@
   python train.py --preset paper --seeds 8              # 8 agents in one compiled program
   python train.py --sweep td3.lr=1e-4,3e-4 --set train.episodes=20000
   python train.py --resume runs/quick-20261212-101500
+  python train.py --method e2e --algo ppo --preset e2e  # the E2E baseline (brax PPO or --algo td3)
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ import time
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default="quick", help="paper, quick or tiny (default quick)")
+    parser.add_argument("--method", choices=("grl", "e2e"), default="grl",
+                        help="grl (default) or e2e: the end-to-end baseline (reference §7)")
+    parser.add_argument("--algo", choices=("td3", "ppo"), default=None, help="E2E trainer (default: the preset's, td3)")
+    parser.add_argument("--preset", default="quick", help="paper, quick or tiny (default quick); E2E: e2e, e2e_quick, e2e_tiny")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                         help="override a config field, e.g. --set td3.lr=3e-4 (repeatable)")
     parser.add_argument("--seeds", type=int, default=1, help="independent agents per sweep combination")
@@ -60,8 +64,26 @@ def _saved_float32(run_dir: str) -> bool:
         return False  # Experiment.load reports the problem clearly
 
 
+def _saved_method(run_dir) -> str:
+    """``e2e`` for a saved E2E run directory, else ``grl``."""
+    import json
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return "e2e" if json.load(f).get("method") == "e2e" else "grl"
+    except (OSError, ValueError, TypeError, AttributeError):
+        return "grl"
+
+
 def main(argv=None):
     args = parse_args(argv)
+    if args.algo and args.method != "e2e" and not args.resume:
+        print("error: --algo needs --method e2e", file=sys.stderr)
+        return 2
+    if args.method == "e2e" or (args.resume and _saved_method(args.resume) == "e2e"):
+        from jumpjax.e2e.run import main as e2e_main
+
+        return e2e_main(args)
     if args.deterministic or (args.resume and _saved_deterministic(args.resume)):
         from jumpjax.runs import determinism
 

@@ -31,10 +31,11 @@ class LogRow:
     wall_s: float
     logs: dict  # name -> (n_agents,) means over the chunk (trainer.summarize_logs)
     evals: dict | None = None  # summary name -> (n_agents,), when an evaluation ran
+    step_key: str = "episodes"  # the name of the x axis (``episodes``; E2E runs count ``env_steps``)
 
     def agent(self, i: int) -> dict:
-        """The flat row of agent ``i``: episodes, wall_s, the logs, then eval_<key>."""
-        row = {"episodes": self.episodes, "wall_s": round(self.wall_s, 3)}
+        """The flat row of agent ``i``: the step (episodes), wall_s, the logs, then eval_<key>."""
+        row = {self.step_key: self.episodes, "wall_s": round(self.wall_s, 3)}
         row.update({k: _scalar(v[i]) for k, v in self.logs.items()})
         row.update({f"eval_{k}": _scalar(v[i]) for k, v in (self.evals or {}).items()})
         return row
@@ -48,7 +49,7 @@ def _scalar(x):
 class CsvLogger:
     """``agent_XXX/metrics.csv``; on resume, the rows up to the resumed checkpoint are kept."""
 
-    def __init__(self, run: RunDir, start: int):
+    def __init__(self, run: RunDir, start: int, step_key: str = "episodes"):
         self._files = []
         for i in range(len(run.agents)):
             os.makedirs(run.agent_dir(i), exist_ok=True)
@@ -56,7 +57,7 @@ class CsvLogger:
             rows = []
             if os.path.exists(path):
                 with open(path) as f:
-                    rows = [r for r in csv.DictReader(f) if int(r["episodes"]) <= start]
+                    rows = [r for r in csv.DictReader(f) if int(r[step_key]) <= start]
             self._files.append((path, rows))
 
     def __call__(self, row: LogRow):
@@ -84,7 +85,7 @@ class TensorBoardLogger:
     def __call__(self, row: LogRow):
         for i, writer in enumerate(self._writers):
             for k, v in row.agent(i).items():
-                if k != "episodes" and np.isfinite(v):
+                if k != row.step_key and np.isfinite(v):
                     writer.add_scalar(k if k.startswith("eval_") else f"train/{k}", v, row.episodes)
             writer.flush()
 

@@ -1,0 +1,161 @@
+"""E2E policies on a target set (the 726 grid by default), with GRL's masks and RPE.
+
+``rollout_mjx`` jumps every target once with the deterministic policy in one compiled
+``lax.while_loop`` over env steps (each env's first episode is recorded); ``rollout_mujoco`` runs
+the same control logic (``control``, xp = numpy) on MuJoCo C's ``mj_step`` with the MJCF's
+accurate solver, all targets in lockstep so the policy is called once per env step on the
+batch. ``evaluate`` adds RPE and the paper's summary; ``evaluate_run`` is what ``eval.py`` calls
+for an E2E run directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jumpjax.e2e import control
+from jumpjax.e2e.config import E2EConfig
+from jumpjax.e2e.env import JumpEnv
+from jumpjax.jump import episode
+from jumpjax.jump.config import ACCURATE_SOLVER
+from jumpjax.jump.inputs import check_targets
+from jumpjax.jump.mujoco_c import numpy_params
+from jumpjax.jump.model import load
+from jumpjax.task import metrics
+
+ENGINES = ("mjx", "mujoco")
+OUTCOMES = ("c_end", "touchdown", "fall", "timeout", "nonfinite", "ret", "length")
+
+
+def max_env_steps(cfg: E2EConfig) -> int:
+    return int(np.ceil(cfg.sim.timeout / (cfg.env.hold_steps * 1e-3))) + 2
+
+
+def rollout_mjx(env: JumpEnv, act, actor, targets):
+    """The first episode of each target (N, 3), deterministic policy ``act(actor, obs)``; jittable.
+    Returns the terminal outcomes (``OUTCOMES``), each (N, ...)."""
+    vstep = jax.vmap(env.step)
+    state = jax.vmap(env.reset_to)(targets)
+    record = {k: state.info["last"][k] for k in OUTCOMES}
+    limit = max_env_steps(env.cfg)
+
+    def cond(carry):
+        _, _, recorded, k = carry
+        return (k < limit) & ~jnp.all(recorded)
+
+    def body(carry):
+        state, record, recorded, k = carry
+        state = vstep(state, act(actor, state.obs).astype(state.obs.dtype))
+        first = (state.done > 0) & ~recorded
+        record = {key: jnp.where(first.reshape((-1,) + (1,) * (v.ndim - 1)), state.info["last"][key], v)
+                  for key, v in record.items()}
+        return state, record, recorded | first, k + 1
+
+    _, record, recorded, _ = jax.lax.while_loop(cond, body, (state, record, jnp.zeros(targets.shape[0], bool), 0))
+    return dict(record, ended=recorded)
+
+
+def rollout_mujoco(cfg: E2EConfig, act, actor, targets) -> dict:
+    """The same jumps in MuJoCo C: numpy control logic, ``mj_step`` physics, float64."""
+    monopod = load(cfg.sim)
+    robot, model, ecfg = monopod.robot, monopod.model, cfg.env
+    params = numpy_params(cfg.sim_params)
+    targets = np.asarray(targets, dtype=np.float64)
+    n = len(targets)
+    datas = [monopod.new_data() for _ in range(n)]
+    phases = [control.new_phase(np, monopod.c0, np.float64) for _ in range(n)]
+    histories = [control.new_history(np, np.float64) for _ in range(n)]
+    platforms = [episode.platform_position(np, robot, t) for t in targets]
+    returns, lengths = np.zeros(n), np.zeros(n)
+    act = jax.jit(act)
+    for _ in range(max_env_steps(cfg)):
+        running = [i for i in range(n) if not phases[i].done]
+        if not running:
+            break
+        obs = np.stack([control.observation(np, robot, ecfg, d.qpos, d.qvel, t, h)
+                        for d, t, h in zip(datas, targets, histories)]).astype(np.float32)
+        actions = np.asarray(act(actor, obs), dtype=np.float64)
+        for i in running:
+            d, phase = datas[i], phases[i]
+            q_tilde, smooth, histories[i] = control.step_action(np, ecfg, actions[i], phase.apex, histories[i])
+            for _ in range(ecfg.hold_steps):
+                force = d.qfrc_constraint[:3].copy()
+                phase, tau, apex_now, r, _ = control.ms_control(np, robot, params, ecfg, cfg.sim.timeout, phase,
+                                                                d.qpos.copy(), d.qvel.copy(), force, q_tilde, smooth,
+                                                                targets[i])
+                returns[i] += r
+                if phase.done:
+                    break
+                if apex_now:
+                    d.mocap_pos[0] = platforms[i]
+                d.ctrl[:] = tau
+                mujoco.mj_step(model, d)
+            phases[i] = phase
+            lengths[i] += 1
+    out = {k: np.array([getattr(p, k) for p in phases]) for k in ("c_end", "touchdown", "fall", "timeout", "nonfinite")}
+    return dict(out, ret=returns, length=lengths, ended=np.array([bool(p.done) for p in phases]))
+
+
+def evaluate(cfg: E2EConfig, act, actor, targets, engine: str = "mjx", env: JumpEnv | None = None,
+             compiled=None) -> dict:
+    """Per-target outcomes and RPE, and the paper's summary (front/back means, feasible count).
+    ``compiled``: a jitted ``rollout_mjx`` to reuse across checkpoints."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
+    targets = check_targets(np.asarray(targets, dtype=np.float64))
+    start = time.perf_counter()
+    if engine == "mjx":
+        env = env or JumpEnv(cfg)
+        run = compiled or jax.jit(lambda a, t: rollout_mjx(env, act, a, t))
+        record = jax.device_get(run(actor, jnp.asarray(targets, env.sim.dtype)))
+    else:
+        record = rollout_mujoco(cfg, act, actor, targets)
+    record = {k: np.asarray(v) for k, v in record.items()}
+    rpe = metrics.rpe(record["c_end"].astype(np.float64), targets, np.asarray(cfg.sim.c0))
+    summary = metrics.summarize(rpe, targets)
+    summary.update({f"n_{k}": int(record[k].sum()) for k in ("touchdown", "fall", "timeout", "nonfinite")},
+                   n_unfinished=int((~record["ended"]).sum()), return_mean=float(record["ret"].mean()),
+                   n_targets=len(targets))
+    return dict(engine=engine, seconds=time.perf_counter() - start, per_target=dict(target=targets, rpe=rpe, **record),
+                summary=summary)
+
+
+def eval_config(cfg: E2EConfig, accurate: bool = False, sim_changes=()) -> E2EConfig:
+    """The run's configuration with the evaluation's simulator settings."""
+    from jumpjax.e2e.config import apply_overrides
+
+    if accurate:
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, **ACCURATE_SOLVER))
+    return apply_overrides(cfg, list(sim_changes))
+
+
+def write_csv(result: dict, path: str) -> str:
+    """One row per target: target, rpe, c_end and the outcome flags."""
+    per = result["per_target"]
+    columns = {"target_x": per["target"][:, 0], "target_y": per["target"][:, 1], "target_z": per["target"][:, 2],
+               "rpe": per["rpe"], "c_end_x": per["c_end"][:, 0], "c_end_y": per["c_end"][:, 1],
+               "c_end_z": per["c_end"][:, 2], **{k: per[k].astype(float) for k in
+                                                  ("touchdown", "fall", "timeout", "nonfinite", "ret", "length", "ended")}}
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    with open(path, "w") as f:
+        f.write(",".join(columns) + "\n")
+        for row in zip(*columns.values()):
+            f.write(",".join(f"{float(v):.9g}" for v in row) + "\n")
+    return path
+
+
+def write_summary(results: list[dict], path: str) -> str:
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    rows = [dict(step=r.get("step"), agent=r.get("agent"), engine=r["engine"], seconds=r["seconds"], **r["summary"])
+            for r in results]
+    clean = lambda v: None if isinstance(v, float) and not np.isfinite(v) else v
+    with open(path, "w") as f:
+        json.dump([{k: clean(v) for k, v in row.items()} for row in rows], f, indent=2)
+    return path
