@@ -5,6 +5,8 @@
   python eval.py RUN --engine both --targets random:64:0  # MJX beside MuJoCo C on 64 training targets
   python eval.py RUN --oracle --oracle-budget 10:64     # the CEM ceiling of the action space and the gap
   python eval.py RUN --video 4                          # a video of the first 4 jumps
+  python eval.py RUN --perturb mass=1.1 --perturb friction=0.6,delay=2   # on robots unlike the model
+  python eval.py RUN --robustness --all-agents --engine both --c-every 11  # the standard sweep, MuJoCo C on every 11th target
   python eval.py --baseline fddp --targets grid         # FDDP (ours, results/fddp_grid) beside the authors' FDDP and GRL
   python eval.py RUN --baseline fddp --fddp-solve       # ... with RUN's GRL evaluation, solving FDDP into --out (resumable)
 
@@ -48,6 +50,13 @@ def parse_args(argv=None):
                         help="evaluate with the accurate simulator (float64, Newton 4/4) whatever the run trained with")
     parser.add_argument("--sim", action="append", default=[], metavar="FIELD=VALUE",
                         help="evaluate with a changed SimConfig field, e.g. --sim ik=closed_form (repeatable)")
+    parser.add_argument("--perturb", action="append", default=[], metavar="NAME=VALUE[,...]",
+                        help="evaluate on a perturbed robot as well as the nominal one (repeatable; names in "
+                             "jumpjax/jump/perturbation.py, e.g. mass=1.1, friction=0.6, kp=0.8, delay=2, tau_max=7)")
+    parser.add_argument("--robustness", action="store_true",
+                        help="the standard sweep: mass +-10/20 %%, mu 0.6/0.8, Kp/Kd +-20 %%, delay 2/5 ms, 7 Nm")
+    parser.add_argument("--c-every", type=int, default=1, metavar="N",
+                        help="with --perturb/--robustness, MuJoCo C jumps every N-th target only (MJX all)")
     parser.add_argument("--workers", type=int, default=1, help="processes for the MuJoCo C engine")
     parser.add_argument("--out", default=None, help="output directory (default RUN_DIR/eval)")
     parser.add_argument("--cache-dir", default=None,
@@ -62,7 +71,38 @@ def parse_args(argv=None):
         parser.error("--baseline fddp takes neither --all, --all-agents, --oracle nor --video")
     if args.fddp_results and args.fddp_solve:
         parser.error("--fddp-results and --fddp-solve exclude each other")
+    if (args.perturb or args.robustness) and (args.baseline or args.all or args.oracle or args.video):
+        parser.error("--perturb and --robustness take neither --baseline, --all, --oracle nor --video")
+    if args.c_every < 1:
+        parser.error("--c-every needs N >= 1")
     return args
+
+
+def run_robustness(args, run, steps, agents, targets, eval_cfg, out):
+    """--perturb / --robustness: the policy on perturbed robots, per agent and engine, then the
+    table (mean ± SD over agents) and figure."""
+    from jumpjax.evaluation import robustness
+    from jumpjax.evaluation.policy import Policy
+
+    conds = robustness.conditions((robustness.STANDARD_SWEEP if args.robustness else ()) + tuple(args.perturb))
+    engines = ("mjx", "mujoco") if args.engine == "both" else (args.engine,)
+    raw, tables = {}, {}
+    for engine in engines:
+        subset = targets if engine == "mjx" else targets[::args.c_every]
+        runs = []
+        for agent in agents:
+            policy = Policy.load(run, steps[-1], agent)
+            policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
+            result = robustness.evaluate_conditions(policy, subset, conds, engine, workers=args.workers)
+            print(f"{engine}, agent {agent}: {len(conds)} conditions x {len(subset)} targets in {result['seconds']:.1f} s")
+            runs.append(result)
+        name = f"{engine} ({len(subset)} targets, {len(agents)} agent(s), {steps[-1]} episodes)"
+        tables[name] = robustness.aggregate(runs)
+        raw[name] = [dict(agent=a, seconds=r["seconds"], summary=r["summary"]) for a, r in zip(agents, runs)]
+        print(robustness.markdown(tables[name], name))
+    written = robustness.write(tables, raw, out)
+    print("\n".join(["wrote:"] + [f"  {p}" for p in written]))
+    return 0
 
 
 def run_fddp_baseline(args):
@@ -170,6 +210,12 @@ def main(argv=None):
         return 2
 
     out = args.out or os.path.join(args.run_dir, "eval")
+    if args.perturb or args.robustness:
+        try:
+            return run_robustness(args, run, steps, agents, targets, eval_cfg, out)
+        except ValueError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     engines = evaluate.ENGINES if args.engine == "both" else (args.engine,)
     results = []
     bar = tqdm(total=len(steps) * len(agents) * len(engines), unit="eval", dynamic_ncols=True,

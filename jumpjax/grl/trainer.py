@@ -19,7 +19,7 @@ from flax import struct
 
 from jumpjax.agents import replay, td3
 from jumpjax.task import metrics
-from jumpjax.jump import pool, reward
+from jumpjax.jump import perturbation, pool, reward
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig
 from jumpjax.jump.simulator import Simulator
@@ -93,6 +93,20 @@ def targets_of(index, target_key, cfg: RunConfig):
     return jax.vmap(draw)(index.reshape(-1)).reshape(index.shape + (3,))
 
 
+DR_STREAM = 0x5EED_D0  # the domain-randomisation draws: fold_in(fold_in(target_key, DR_STREAM), episode)
+
+
+def randomized_robots(index, state: "AgentState", cfg: RunConfig, sim: Simulator):
+    """Per-slot perturbations of episodes ``index`` for domain randomisation (None: nominal).
+    Each episode's robot depends on its index only, so a resumed run draws the same robots."""
+    ranges = cfg.sim.randomization
+    if not ranges:
+        return None
+    key = jax.random.fold_in(state.target_key, DR_STREAM)
+    draw = lambda j: perturbation.sample(jax.random.fold_in(key, j), ranges, cfg.sim, sim.dtype)
+    return jax.vmap(draw)(index)
+
+
 def exploration_std(index, cfg: RunConfig, hp: Hparams):
     """Exploration std of episodes ``index``: ``expl_noise``; with ``expl_noise_decay`` > 0 it moves
     linearly to ``expl_noise_final`` over that many episodes after the warm-up, then stays there."""
@@ -139,7 +153,7 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
     observe = Observation.of(cfg)
     obs = observe(c0, targets)
     actions = choose_actions(act_key, state.agent.actor_params, index, cfg, hp, obs).astype(jnp.float32)
-    slots = pool.refill(sim, hp.sim, state.slots, start, index, targets, actions)
+    slots = pool.refill(sim, hp.sim, state.slots, start, index, targets, actions, randomized_robots(index, state, cfg, sim))
     slot_obs = jnp.where(start[:, None], obs, state.slot_obs)
     slot_action = jnp.where(start[:, None], actions, state.slot_action)
     # 2. physics

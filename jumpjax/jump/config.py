@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jumpjax.jump import perturbation
 from jumpjax.jump.planner import ACTION_RANGES
 from jumpjax.jump.reward import REFERENCE_WEIGHTS, Costs
 from jumpjax.robot.description import DT
@@ -57,6 +58,9 @@ class SimConfig:
     foot_friction: float = 1.0  # Coulomb friction of the foot pairs (Gazebo's mu1 = mu2 = 1)
     contact_solref: tuple[float, float] = (0.003, 1.0)  # MuJoCo (timeconst, dampratio) of the foot pairs
     liftoff_velocity: str = "base"  # C5 on the base velocity (reference code) or on the CoM velocity ("com")
+    # domain randomisation: "NAME=LOW:HIGH,..." (jumpjax.jump.perturbation names), one draw per
+    # training jump; "" trains the nominal robot. Evaluation is always nominal unless asked.
+    randomize: str = ""
 
     def __post_init__(self):
         if len(self.platform_size) != 3 or min(self.platform_size) <= 0:
@@ -69,9 +73,15 @@ class SimConfig:
             raise ValueError(f"action_ranges must be 5 (lo, hi) pairs with lo < hi, got {self.action_ranges}")
         if len(self.c0) != 3:
             raise ValueError(f"c0 must have 3 coordinates, got {self.c0}")
+        perturbation.parse_ranges(self.randomize)  # a clear error for a bad spec
         for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"sim.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+
+    @property
+    def randomization(self) -> dict[str, tuple[float, float]]:
+        """``randomize`` parsed: {perturbation name: (low, high)}."""
+        return perturbation.parse_ranges(self.randomize)
 
     def accurate(self) -> "SimConfig":
         """The same robot with the accurate solver settings (float64, Newton 4/4): evaluation and

@@ -158,7 +158,7 @@ def make(values: dict[str, float], cfg, dtype=np.float64) -> Perturbation:
     for name in sorted(values, key=lambda n: (n != "mass", n)):  # "mass" first, then one link on top
         spec, value = NAMES[name], _field_value(NAMES[name], values[name], cfg)
         target = fields[spec.field]
-        index = slice(None) if spec.index is None else spec.index
+        index = Ellipsis if spec.index is None else spec.index
         if spec.kind == "int":
             target[...] = int(value)
         elif name.startswith("mass."):
@@ -205,7 +205,7 @@ def sample(key, ranges: dict[str, tuple[float, float]], cfg, dtype) -> Perturbat
     keys = jax.random.split(key, max(len(ranges), 1))
     for k, name in zip(keys, sorted(ranges, key=lambda n: (n != "mass", n))):
         spec, (low, high) = NAMES[name], ranges[name]
-        index = slice(None) if spec.index is None else spec.index
+        index = Ellipsis if spec.index is None else spec.index
         if spec.kind == "int":
             value = jax.random.randint(k, (), int(low), int(high) + 1, dtype=jnp.int32)
         else:

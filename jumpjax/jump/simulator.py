@@ -123,20 +123,24 @@ class Simulator:
     def step(self, params: SimParams, state: JumpState) -> JumpState:
         """One 1 ms control and physics step; an ended jump keeps stepping with its record frozen."""
         with self._precision():
-            params, p = self._params(params), state.physics
+            params, p, pert = self._params(params), state.physics, state.perturbation
             ep, tau, apex_now = episode.control(jnp, self.robot, params, state.plan, state.target, state.ep,
-                                                p.qpos, p.qvel, contact_force(p))
+                                                p.qpos, p.qvel, contact_force(p),
+                                                actuator=perturbation_mod.actuator(params, pert))
+            tau, queue = perturbation_mod.delayed_torque(jnp, state.torque_queue, tau.astype(p.qpos.dtype), pert.delay)
             mocap = jnp.where(apex_now, state.platform[None, :], p.mocap_pos)
-            return state._replace(physics=self.advance(p, tau, mocap), ep=ep)
+            return state._replace(physics=self.advance(p, tau, mocap, pert), ep=ep, torque_queue=queue)
 
-    def advance(self, physics: Physics, ctrl, mocap_pos) -> Physics:
+    def advance(self, physics: Physics, ctrl, mocap_pos, perturbation=None) -> Physics:
         """One ``mjx.step`` of the physics with the leg torques ``ctrl`` and the platform at
-        ``mocap_pos``: the physics part of ``step``, shared with other controllers (E2E)."""
+        ``mocap_pos``, on the robot ``perturbation`` describes (default nominal): the physics part
+        of ``step``, shared with other controllers (E2E)."""
         with self._precision():
             p = physics
             data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap_pos,
                                       time=p.time, ctrl=ctrl.astype(p.qpos.dtype))
-            new = mjx.step(self.model, data)
+            model = self.model if perturbation is None else self.perturbed_model(perturbation)
+            new = mjx.step(model, data)
             return Physics(*(x.astype(old.dtype) for x, old in zip(
                 (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
 

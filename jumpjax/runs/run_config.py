@@ -71,12 +71,17 @@ class RunConfig:
 
 
 FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}
+# Domain randomisation of the "dr" preset, chosen a priori to span the robustness sweep of
+# eval.py --robustness (mass +-20 %, mu 0.6..0.8, gains +-20 %, delay to 5 ms, 7 Nm), not tuned on it.
+DR_RANGES = "mass=0.8:1.2,friction=0.5:1.0,kp=0.75:1.25,kd=0.75:1.25,delay=0:5,tau_max=6.5:8"
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the reference settings, 100k episodes (batch size per backend: BACKEND_DEFAULTS)
     "paper": {},
     # the reference settings, trained in the fast simulator mode (float32, Newton 3, line search 1)
     "fast": FAST_SIM,
+    # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
+    "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK)
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
               "train.eval_every": 4000, "train.checkpoint_episodes": (4000, 8000, 12_000),
@@ -230,7 +235,7 @@ def make_config(preset: str = "paper", overrides: list[str] = (), backend: str =
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
     defaults = {k: v for k, v in BACKEND_DEFAULTS.get(backend, {}).items()
-                if preset in ("paper", "fast") and k not in PRESETS[preset]}
+                if preset in ("paper", "fast", "dr") and k not in PRESETS[preset]}
     cfg = apply_overrides(RunConfig(), {**defaults, **PRESETS[preset]})
     return apply_overrides(cfg, list(overrides))
 
