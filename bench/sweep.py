@@ -262,6 +262,7 @@ def _cells_of(run, study: dict | None) -> list[tuple[str, list[int]]]:
 
 def collect(study: str) -> list[dict]:
     """One row per (run dir, cell) under ``study`` (or ``study`` itself if it is a run dir)."""
+    from jumpjax.runs.run_config import to_dict
     from jumpjax.runs.run_dir import RunDir
 
     if not os.path.isdir(study):
@@ -279,13 +280,15 @@ def collect(study: str) -> list[dict]:
                 rows.append(dict(cell=cell["name"], run_dir=path, status=spec.get("status", "not started"), seeds=0))
             continue
         run = RunDir(path)
+        fingerprint = json.dumps(to_dict(run.cfg), sort_keys=True)
         result = _read_json(os.path.join(path, "result.json"))
         random = _read_json(os.path.join(path, "eval_random.json"))
         status = (spec or {}).get("status", "done" if result else "incomplete")
         if result is None or not result.get("eval"):
             status = status if status != "done" else "incomplete"
         for name, agents in _cells_of(run, spec):
-            row = dict(cell=name, run_dir=path, status=status, seeds=len(agents),
+            row = dict(cell=name, run_dir=path, status=status, seeds=len(agents), config=fingerprint,
+                       agent_seeds=[run.agents[i].seed for i in agents],
                        episodes=result["episodes"] if result else None, eval_targets=run.cfg.train.eval_targets,
                        compile_s=result["compile_s"] if result else None, train_s=result["train_s"] if result else None,
                        wall_s=(spec or {}).get("wall_s"), cells_in_program=len(_cells_of(run, spec)),
@@ -335,8 +338,39 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def repeats(rows: list[dict]) -> list[dict]:
+    """Run-to-run differences: cells run more than once with the same configuration and seeds
+    (e.g. ``--tag a`` and ``--tag b``); the largest per-agent |difference| of each grid metric."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        if r.get("grid_n_feasible") is not None:
+            groups.setdefault((r["cell"], r["config"], tuple(r["agent_seeds"])), []).append(r)
+    out = []
+    for (cell, _, _), members in groups.items():
+        if len(members) < 2:
+            continue
+        first = members[0]
+        diffs = {m: max(abs(a - b) for other in members[1:] for a, b in
+                        zip(first[f"grid_{m}_values"], other[f"grid_{m}_values"])) for m in METRICS}
+        out.append(dict(cell=cell, runs=len(members), deterministic=first["deterministic"],
+                        run_dirs=[os.path.basename(m["run_dir"]) for m in members], **diffs))
+    return out
+
+
+def _repeats_markdown(spread: list[dict]) -> str:
+    if not spread:
+        return ""
+    lines = ["", "Run-to-run differences (same configuration and seeds, largest per-agent |difference|, grid):", "",
+             "| cell | deterministic | runs | front points | back points | ≤ 10 % targets |", "|---|---|---|---|---|---|"]
+    for s in spread:
+        lines.append(f"| {s['cell']} | {'yes' if s['deterministic'] else 'no'} | {', '.join(s['run_dirs'])} | "
+                     f"{s['front_mean_rpe']:.2f} | {s['back_mean_rpe']:.2f} | {s['n_feasible']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def summarise(study: str, out: str | None = None) -> str:
-    text = markdown(collect(study))
+    rows = collect(study)
+    text = markdown(rows) + _repeats_markdown(repeats(rows))
     if out:
         with open(out, "w") as f:
             f.write(text)

@@ -231,3 +231,16 @@ def test_deterministic_runs_are_recorded_and_need_the_flag(tmp_path, monkeypatch
     saved = json.loads((tmp_path / "c" / "config.json").read_text())
     assert saved["train"]["deterministic"] is True and saved["environment"]["xla_flags"] == determinism.FLAG
     assert train_cli._saved_deterministic(str(tmp_path / "c")) and not make_config("tiny").train.deterministic
+
+
+def test_twin_critic_update_stays_float32_under_64_bit_jax():
+    """The trainer's update loop needs the update to keep its dtypes; the twin critic's target
+    smoothing noise once came out float64 under 64-bit JAX (the study's twin cell failed to trace)."""
+    assert jax.config.jax_enable_x64
+    cfg = make_config("tiny", ["td3.critic=twin"])
+    hp = trainer.make_hparams(cfg).td3
+    state = _init(jax.random.key(0), cfg.td3, OBS_DIM, ACT_DIM)
+    new, metrics = jax.eval_shape(lambda s, b, k: td3.update(s, b, k, cfg.td3, hp), state, _batch(0), jax.random.key(1))
+    assert {m.dtype for m in jax.tree.leaves(metrics)} == {jnp.dtype(jnp.float32)}
+    for before, after in zip(jax.tree.leaves(state), jax.tree.leaves(new), strict=True):
+        assert before.dtype == after.dtype and before.shape == after.shape

@@ -156,3 +156,19 @@ def _cli_error(argv):
     with contextlib.redirect_stderr(err):
         assert sweep.main(argv) == 2
     return err.getvalue()
+
+
+def test_repeated_cells_report_their_run_to_run_difference(tmp_path):
+    study = tmp_path / "study"
+    study.mkdir()
+    cfg = make_config("tiny", ["td3.critic=twin"])
+    again = dict(grid=[(31.5, 24.0, 203), (28.0, 27.5, 190)])
+    _write_program(study / "twin-a", cfg, [("twin", {})], [TWIN], wall_s=99.0)
+    _write_program(study / "twin-b", cfg, [("twin", {})], [again], wall_s=98.0)
+    _write_program(study / "other", make_config("tiny"), [("twin", {})], [again], wall_s=1.0)  # another config
+    (spread,) = sweep.repeats(sweep.collect(str(study)))
+    assert spread["runs"] == 2 and spread["run_dirs"] == ["twin-a", "twin-b"]
+    for k, metric in enumerate(sweep.METRICS):
+        expected = max(abs(a[k] - b[k]) for a, b in zip(TWIN["grid"], again["grid"]))
+        assert spread[metric] == pytest.approx(expected)
+    assert "| twin | no | twin-a, twin-b | 1.50 | 1.00 | 20 |" in sweep.summarise(str(study))

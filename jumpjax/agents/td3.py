@@ -228,7 +228,7 @@ def target_policy_action(key, target_actor_params: Params, next_obs: jax.Array, 
     action = policy(target_actor_params, next_obs, cfg)
     if cfg.critic == "single":
         return action
-    noise = hp.policy_noise * jax.random.normal(key, action.shape)
+    noise = hp.policy_noise * jax.random.normal(key, action.shape, action.dtype)  # float32 under 64-bit JAX too
     return jnp.clip(action + jnp.clip(noise, -hp.noise_clip, hp.noise_clip), -1.0, 1.0)
 
 
