@@ -97,6 +97,14 @@ def main(argv=None):
 
     if not (_saved_float32(args.resume) if args.resume else args.float32):
         jax.config.update("jax_enable_x64", True)
+    if args.deterministic or (args.resume and _saved_deterministic(args.resume)):
+        from jumpjax.runs import determinism
+
+        try:
+            determinism.check_scatter()
+        except RuntimeError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     from jumpjax.grl.experiment import Experiment
     from jumpjax.runs.run_config import make_config, sweep_grid
     from jumpjax.runs import xla_cache

@@ -196,6 +196,8 @@ def _train(run_dir: str) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if spec["deterministic"]:
+        determinism.check_scatter()
     import numpy as np
 
     from jumpjax.grl import trainer

@@ -244,3 +244,12 @@ def test_twin_critic_update_stays_float32_under_64_bit_jax():
     assert {m.dtype for m in jax.tree.leaves(metrics)} == {jnp.dtype(jnp.float32)}
     for before, after in zip(jax.tree.leaves(state), jax.tree.leaves(new), strict=True):
         assert before.dtype == after.dtype and before.shape == after.shape
+
+
+def test_scatter_check_passes_here_and_catches_dropped_updates():
+    from jumpjax.runs import determinism
+
+    determinism.check_scatter()
+    dropping = lambda zeros, index, values: zeros.at[index[1:]].set(values[1:])  # the bug of jax issue 27796
+    with pytest.raises(RuntimeError, match="scatter gives wrong results"):
+        determinism.check_scatter(dropping)

@@ -49,3 +49,27 @@ def enable() -> None:
         raise RuntimeError(f"JAX's backend has already started, so {FLAG} would have no effect; "
                            "set it before the first JAX computation (e.g. XLA_FLAGS in the environment)")
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FLAG}".strip()
+
+
+def _scatter_set(zeros, index, values):
+    return zeros.at[index].set(values)
+
+
+def check_scatter(scatter=_scatter_set) -> None:
+    """Raises RuntimeError unless a plain and a vmapped ``.at[].set`` give numpy's answer: the
+    deterministic ops rewrite scatters, and that rewrite once dropped updates
+    (github.com/jax-ml/jax/issues/27796); the replay buffer and the pool are batched scatters."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    values = np.arange(1.0, 13.0).reshape(3, 4)
+    index = np.array([[0, 2, 4, 5], [1, 2, 3, 4], [5, 4, 3, 0]])
+    expected = np.zeros((3, 6))
+    for row in range(3):
+        expected[row, index[row]] = values[row]
+    plain = jax.jit(scatter)(jnp.zeros(6), jnp.asarray(index[0]), jnp.asarray(values[0]))
+    batched = jax.jit(jax.vmap(scatter))(jnp.zeros((3, 6)), jnp.asarray(index), jnp.asarray(values))
+    if not (np.array_equal(np.asarray(plain), expected[0]) and np.array_equal(np.asarray(batched), expected)):
+        raise RuntimeError(f"scatter gives wrong results on {jax.devices()[0].device_kind} with XLA_FLAGS="
+                           f"{os.environ.get('XLA_FLAGS', '')!r}: this JAX's deterministic ops are unusable here")
