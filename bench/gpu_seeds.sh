@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# One GPU measurement of a preset over several seeds in one program, then its MuJoCo C evaluation.
+# One GPU measurement of a preset over several seeds in one program, then its evaluations.
 #   bench/gpu_seeds.sh PRESET SEEDS TRAIN_TIMEOUT_S [train.py args...]
-# Run on the device machine after the wheel install; writes logs, metrics and the evaluation under
+# Run on the device machine after the wheel install; writes logs, metrics and the evaluations under
 # $OUT/PRESET (checkpoints stay behind). The cache directory is fresh, so the compile is cold.
+# Environment: EVAL_TIMEOUT (s, MuJoCo C grid evaluation; 0 skips it), ROBUSTNESS=1 adds
+# eval.py --robustness in MJX (accurate, all agents, the grid) and in MuJoCo C on every
+# C_EVERY-th target (default 22), each within ROBUSTNESS_TIMEOUT s (default 150).
 set -u
 preset=$1; seeds=$2; limit=$3; shift 3
 dest=${OUT:-/tmp/out}/$preset; mkdir -p "$dest"; run=/tmp/runs/$preset
@@ -11,5 +14,16 @@ start=$(date +%s.%N)
 timeout "$limit" python3 train.py --preset "$preset" --seeds "$seeds" --run-dir "$run" --cache-dir "/tmp/xla-$preset" --no-progress "$@" 2>&1 | grep -v Warning | tee "$dest/train.log"
 end=$(date +%s.%N)
 python3 -c "print('wall clock of train.py: %.1f s' % ($end - $start))" | tee -a "$dest/train.log"
-timeout "${EVAL_TIMEOUT:-200}" python3 eval.py "$run" --all-agents --engine mujoco --workers 16 --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mujoco.log"
 (cd "$run" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.md" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$dest") || true
+if [ "${ROBUSTNESS:-0}" = 1 ]; then
+  timeout "${ROBUSTNESS_TIMEOUT:-150}" python3 eval.py "$run" --robustness --all-agents --accurate --engine mjx \
+    --out "$dest/robustness_mjx" --cache-dir "/tmp/xla-$preset" --no-progress 2>&1 | grep -v Warning | tee "$dest/robustness_mjx.log"
+fi
+if [ "${EVAL_TIMEOUT:-200}" != 0 ]; then
+  timeout "${EVAL_TIMEOUT:-200}" python3 eval.py "$run" --all-agents --engine mujoco --workers 16 --out "$dest/eval" \
+    --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mujoco.log"
+fi
+if [ "${ROBUSTNESS:-0}" = 1 ]; then
+  timeout "${ROBUSTNESS_TIMEOUT:-150}" python3 eval.py "$run" --robustness --all-agents --engine mujoco --workers 16 \
+    --c-every "${C_EVERY:-22}" --out "$dest/robustness_mujoco" --no-progress 2>&1 | grep -v Warning | tee "$dest/robustness_mujoco.log"
+fi
