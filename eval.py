@@ -165,6 +165,9 @@ def _budget(text):
 
 def main(argv=None):
     args = parse_args(argv)
+    from jumpjax.runs.xla_cache import quiet_native_noise
+
+    quiet_native_noise()  # XLA:CPU's harmless cache-loader errors
     if args.baseline == "fddp":
         return run_fddp_baseline(args)
     import jax

@@ -77,6 +77,9 @@ def _saved_method(run_dir) -> str:
 
 def main(argv=None):
     args = parse_args(argv)
+    from jumpjax.runs.xla_cache import quiet_native_noise
+
+    quiet_native_noise()  # XLA:CPU's harmless cache-loader errors
     if args.algo and args.method != "e2e" and not args.resume:
         print("error: --algo needs --method e2e", file=sys.stderr)
         return 2

@@ -26,3 +26,39 @@ def enable(path: str | None = None) -> str | None:
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return path
+
+
+# XLA:CPU logs these at ERROR level on every load of a cached executable on some x86 hosts
+# ("Target machine feature +prefer-no-gather is not supported on the host machine ... SIGILL"):
+# the "features" are LLVM tuning hints recorded at compile time, and the executable is the
+# host's own. A new user reads them as a failure, so the CLIs drop exactly these lines.
+NATIVE_NOISE = ("cpu_aot_loader.cc", "Assume version compatibility. PjRt-IFRT does not track XLA executable versions")
+
+
+def quiet_native_noise(patterns=NATIVE_NOISE) -> None:
+    """Filters the C++ log lines matching ``patterns`` out of file descriptor 2.
+
+    Python's ``sys.stderr`` keeps writing to the original stream directly (tracebacks never pass
+    through the filter); only native writes to fd 2 (XLA, absl) go through a pipe whose reader
+    thread forwards every other line. Call it before JAX starts its backend. No-op off POSIX.
+    """
+    import sys
+    import threading
+
+    if os.name != "posix" or getattr(quiet_native_noise, "_on", False):
+        return
+    original = os.dup(2)
+    sys.stderr.flush()
+    sys.stderr = os.fdopen(os.dup(original), "w", buffering=1, errors="backslashreplace")
+    read, write = os.pipe()
+    os.dup2(write, 2)
+    os.close(write)
+
+    def forward():
+        with os.fdopen(read, "rb") as lines:
+            for line in lines:
+                if not any(p.encode() in line for p in patterns):
+                    os.write(original, line)
+
+    threading.Thread(target=forward, daemon=True, name="quiet-native-noise").start()
+    quiet_native_noise._on = True
