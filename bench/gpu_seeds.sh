@@ -5,7 +5,7 @@
 # $OUT/PRESET (checkpoints stay behind). The cache directory is fresh, so the compile is cold.
 # Environment: EVAL_TIMEOUT (s, MuJoCo C grid evaluation; 0 skips it), ROBUSTNESS=1 adds
 # eval.py --robustness in MJX (accurate, all agents, the grid) and in MuJoCo C on every
-# C_EVERY-th target (default 22), each within ROBUSTNESS_TIMEOUT s (default 150).
+# C_EVERY-th target (default 22; ROBUSTNESS_C=0 skips it), each within ROBUSTNESS_TIMEOUT s (default 150).
 set -u
 preset=$1; seeds=$2; limit=$3; shift 3
 dest=${OUT:-/tmp/out}/$preset; mkdir -p "$dest"; run=/tmp/runs/$preset
@@ -23,7 +23,7 @@ if [ "${EVAL_TIMEOUT:-200}" != 0 ]; then
   timeout "${EVAL_TIMEOUT:-200}" python3 eval.py "$run" --all-agents --engine mujoco --workers 16 --out "$dest/eval" \
     --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mujoco.log"
 fi
-if [ "${ROBUSTNESS:-0}" = 1 ]; then
+if [ "${ROBUSTNESS:-0}" = 1 ] && [ "${ROBUSTNESS_C:-1}" = 1 ]; then
   timeout "${ROBUSTNESS_TIMEOUT:-150}" python3 eval.py "$run" --robustness --all-agents --engine mujoco --workers 16 \
     --c-every "${C_EVERY:-22}" --out "$dest/robustness_mujoco" --no-progress 2>&1 | grep -v Warning | tee "$dest/robustness_mujoco.log"
 fi
