@@ -1,0 +1,51 @@
+"""bench/oracle_gap.py's bookkeeping on made-up per-target numbers: the gap bins and the reward check."""
+
+import importlib.util
+import os
+import sys
+
+import numpy as np
+
+from jumpjax.task import targets as target_sets
+from jumpjax.task.targets import TEST_HEIGHTS, TEST_RADII, back_mask, front_mask
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+spec = importlib.util.spec_from_file_location("bench_oracle_gap", os.path.join(ROOT, "bench", "oracle_gap.py"))
+gap = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = gap
+spec.loader.exec_module(gap)
+
+
+def test_bins_recover_a_gap_that_grows_with_height_and_the_saturated_actions():
+    targets = target_sets.test_grid()
+    rng = np.random.default_rng(0)
+    oracle = rng.uniform(0.0, 0.08, len(targets))
+    height_gap = {z: 0.1 * i for i, z in enumerate(TEST_HEIGHTS)}  # 0, 10, 20, ... points by height
+    policy = oracle + np.array([height_gap[min(TEST_HEIGHTS, key=lambda h: abs(h - z))] for z in targets[:, 2]])
+    actions = rng.uniform(-0.9, 0.9, (len(targets), 5))
+    actions[::7, 2] = 0.99  # r at its upper bound on every 7th target
+    out = gap.bins(targets, policy, oracle, actions, c0=None)
+    for i, z in enumerate(TEST_HEIGHTS):
+        b = out["height"][f"{z:.2f}"]
+        assert b["n"] == 121 and abs(b["gap_mean"] - 10.0 * i) < 1e-9
+        assert b["oracle_feasible"] == 121 and b["policy_feasible"] == (121 if i == 0 else 0)
+    assert sum(b["n"] for b in out["radius"].values()) == 726 and out["radius"][f"{TEST_RADII[0]:.3f}"]["n"] == 6
+    centre = np.hypot(targets[:, 0], targets[:, 1]) < 1e-9
+    assert out["direction"]["front"]["n"] == int((front_mask(targets) & ~centre).sum())
+    assert out["direction"]["back"]["n"] == int((back_mask(targets) & ~centre).sum())
+    n_saturated = len(range(0, 726, 7))
+    assert out["saturation"]["some |a| > 0.95"]["n"] == n_saturated
+    assert out["saturated_dim"]["r"] == {"policy": n_saturated, "policy_at_-1": 0, "policy_at_+1": n_saturated}
+
+
+def test_reward_check_counts_where_the_reward_ranks_the_accurate_jump_lower():
+    policy_rpe = np.array([0.5, 0.5, 0.5, 0.05])
+    oracle_rpe = np.array([0.02, 0.02, 0.6, 0.01])
+    jumps = lambda reward, landing: dict(reward=np.array(reward, float), landing=np.array(landing, float))
+    policy = jumps([10.0, 300.0, 0.0, 900.0], [20.0, 310.0, 5.0, 950.0])
+    oracle = jumps([800.0, 200.0, 0.0, 1000.0], [850.0, 260.0, 0.0, 1020.0])
+    check = gap.reward_check(policy, oracle, policy_rpe, oracle_rpe)
+    assert check["n_oracle_more_accurate"] == 3  # targets 0, 1, 3
+    assert check["n_reward_agrees"] == 2 and check["n_reward_prefers_less_accurate_policy_jump"] == 1  # target 1
+    assert check["n_oracle_reward_zero"] == 1 and check["n_policy_reward_zero"] == 1
+    assert check["penalty_median"]["oracle"] == np.median([50.0, 60.0, 0.0, 20.0])
