@@ -5,7 +5,9 @@
 #   bench/gpu_sweep.sh                       # cells reference, twin, updates2, layernorm; 25k episodes, 4 seeds
 #   bench/gpu_sweep.sh --cells lr3e-4,noise0.2,noise_decay,updates4 --budget 25k
 #   bench/gpu_sweep.sh --cells reference,twin --budget 100k     # about 2 programs of 4 seeds fit a call
-#   bench/gpu_sweep.sh determinism           # the reference cell twice plain, twice with --deterministic
+#   bench/gpu_sweep.sh determinism           # issue 12 part 3: the reference cell at 12k episodes, 4 seeds, run
+#                                            # twice plain and twice with --deterministic, then seed 0 alone
+#                                            # (deterministic); the table's last section lists the differences
 #
 # Options go to `bench/sweep.py run` (see `python3 bench/sweep.py list` for the cells). Programs
 # run in order; one starts only while >= 120 s of DEADLINE_S (default 480) remain and is stopped
@@ -21,8 +23,11 @@ python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco._
 sweep() { python3 bench/sweep.py run --study "$study" --deadline-s $(( end - $(date +%s) )) "$@" 2>&1 | grep -v -i warp; }
 if [ "${1:-}" = determinism ]; then
   shift
-  for tag in a b; do sweep --cells reference --budget 25k --seeds 4 --tag "$tag" "$@"; done
-  for tag in det-a det-b; do sweep --cells reference --budget 25k --seeds 4 --tag "$tag" --deterministic "$@"; done
+  sweep --cells reference --budget 12k --seeds 4 --tag a "$@"
+  sweep --cells reference --budget 12k --seeds 4 --tag det-a --deterministic "$@"
+  sweep --cells reference --budget 12k --seeds 4 --tag det-b --deterministic "$@"
+  sweep --cells reference --budget 12k --seeds 4 --tag b "$@"
+  sweep --cells reference --budget 12k --seeds 1 --tag det-alone --deterministic "$@"
 elif [ $# -eq 0 ]; then
   sweep --cells reference,twin,updates2,layernorm --budget 25k --seeds 4
 else

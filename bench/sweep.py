@@ -341,31 +341,37 @@ def markdown(rows: list[dict]) -> str:
 
 
 def repeats(rows: list[dict]) -> list[dict]:
-    """Run-to-run differences: cells run more than once with the same configuration and seeds
-    (e.g. ``--tag a`` and ``--tag b``); the largest per-agent |difference| of each grid metric."""
+    """Run-to-run differences: cells run more than once with the same configuration (e.g. ``--tag a``
+    and ``--tag b``, or one seed alone and the same seed among several); the largest |difference|
+    of each grid metric over the seeds the runs share, first run against each other run."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         if r.get("grid_n_feasible") is not None:
-            groups.setdefault((r["cell"], r["config"], tuple(r["agent_seeds"])), []).append(r)
+            groups.setdefault((r["cell"], r["config"]), []).append(r)
     out = []
-    for (cell, _, _), members in groups.items():
-        if len(members) < 2:
-            continue
+    for (cell, _), members in groups.items():
         first = members[0]
-        diffs = {m: max(abs(a - b) for other in members[1:] for a, b in
-                        zip(first[f"grid_{m}_values"], other[f"grid_{m}_values"])) for m in METRICS}
-        out.append(dict(cell=cell, runs=len(members), deterministic=first["deterministic"],
-                        run_dirs=[os.path.basename(m["run_dir"]) for m in members], **diffs))
+        for other in members[1:]:
+            common = sorted(set(first["agent_seeds"]) & set(other["agent_seeds"]))
+            if not common:
+                continue
+            pick = lambda r, m: [r[f"grid_{m}_values"][r["agent_seeds"].index(seed)] for seed in common]
+            diffs = {m: max(abs(a - b) for a, b in zip(pick(first, m), pick(other, m))) for m in METRICS}
+            out.append(dict(cell=cell, deterministic=first["deterministic"], seeds=common,
+                            run_dirs=[os.path.basename(first["run_dir"]), os.path.basename(other["run_dir"])],
+                            agents=[first["seeds"], other["seeds"]], **diffs))
     return out
 
 
 def _repeats_markdown(spread: list[dict]) -> str:
     if not spread:
         return ""
-    lines = ["", "Run-to-run differences (same configuration and seeds, largest per-agent |difference|, grid):", "",
-             "| cell | deterministic | runs | front points | back points | ≤ 10 % targets |", "|---|---|---|---|---|---|"]
+    lines = ["", "Run-to-run differences (same cell and configuration; largest |difference| over the shared seeds, grid):", "",
+             "| cell | deterministic | runs (agents in each program) | seeds compared | front points | back points | "
+             "≤ 10 % targets |", "|---|---|---|---|---|---|---|"]
     for s in spread:
-        lines.append(f"| {s['cell']} | {'yes' if s['deterministic'] else 'no'} | {', '.join(s['run_dirs'])} | "
+        runs = ", ".join(f"{d} ({n})" for d, n in zip(s["run_dirs"], s["agents"]))
+        lines.append(f"| {s['cell']} | {'yes' if s['deterministic'] else 'no'} | {runs} | {len(s['seeds'])} | "
                      f"{s['front_mean_rpe']:.2f} | {s['back_mean_rpe']:.2f} | {s['n_feasible']:.0f} |")
     return "\n".join(lines) + "\n"
 

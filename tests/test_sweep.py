@@ -166,9 +166,16 @@ def test_repeated_cells_report_their_run_to_run_difference(tmp_path):
     _write_program(study / "twin-a", cfg, [("twin", {})], [TWIN], wall_s=99.0)
     _write_program(study / "twin-b", cfg, [("twin", {})], [again], wall_s=98.0)
     _write_program(study / "other", make_config("tiny"), [("twin", {})], [again], wall_s=1.0)  # another config
-    (spread,) = sweep.repeats(sweep.collect(str(study)))
-    assert spread["runs"] == 2 and spread["run_dirs"] == ["twin-a", "twin-b"]
+    # seed 1 alone, as in a one-seed run of the same configuration
+    RunDir.create(str(study / "twin-seed1"), cfg, [Agent(1, {})], {})
+    (study / "twin-seed1" / "result.json").write_text(json.dumps(dict(episodes=144, compile_s=1.0, train_s=2.0, eval=dict(
+        front_mean_rpe=[27.0], back_mean_rpe=[27.5], n_feasible=[215]))))
+    (study / "twin-seed1" / "study.json").write_text(json.dumps(dict(cells=[dict(name="twin", traced={})], status="done")))
+    pairs = sweep.repeats(sweep.collect(str(study)))
+    assert [p["run_dirs"] for p in pairs] == [["twin-a", "twin-b"], ["twin-a", "twin-seed1"]]
     for k, metric in enumerate(sweep.METRICS):
         expected = max(abs(a[k] - b[k]) for a, b in zip(TWIN["grid"], again["grid"]))
-        assert spread[metric] == pytest.approx(expected)
-    assert "| twin | no | twin-a, twin-b | 1.50 | 1.00 | 20 |" in sweep.summarise(str(study))
+        assert pairs[0][metric] == pytest.approx(expected)
+    assert pairs[1]["seeds"] == [1] and pairs[1]["front_mean_rpe"] == pytest.approx(1.0)  # 28.0 against 27.0
+    assert pairs[1]["n_feasible"] == pytest.approx(5.0)
+    assert "| twin | no | twin-a (2), twin-b (2) | 2 | 1.50 | 1.00 | 20 |" in sweep.summarise(str(study))
