@@ -367,7 +367,7 @@ def _repeats_markdown(spread: list[dict]) -> str:
     if not spread:
         return ""
     lines = ["", "Run-to-run differences (same cell and configuration; largest |difference| over the shared seeds, grid):", "",
-             "| cell | deterministic | runs (agents in each program) | seeds compared | front points | back points | "
+             "| cell | deterministic | runs (seeds of the cell in each) | seeds compared | front points | back points | "
              "≤ 10 % targets |", "|---|---|---|---|---|---|---|"]
     for s in spread:
         runs = ", ".join(f"{d} ({n})" for d, n in zip(s["run_dirs"], s["agents"]))
