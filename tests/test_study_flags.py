@@ -217,6 +217,9 @@ def test_deterministic_runs_are_recorded_and_need_the_flag(tmp_path, monkeypatch
     from jumpjax.grl.experiment import Experiment
     from jumpjax.runs import determinism
 
+    from jumpjax.runs import xla_cache
+
+    monkeypatch.setattr(xla_cache, "quiet_native_noise", lambda *a: None)  # keeps sys.stderr capturable
     monkeypatch.delenv("XLA_FLAGS", raising=False)
     jax.devices()  # the backend has started
     # train.py --deterministic in a process whose backend already runs: a clear error, nothing written
