@@ -84,6 +84,9 @@ class E2ETrainConfig:
     checkpoint_every: int = 200_000  # env steps between checkpoints (and at the end); 0: none
     eval_targets: str = "grid"
     seed: int = 0
+    # checkpoints kept for the learning curve (the first at or after each), besides the latest
+    checkpoint_milestones: tuple[int, ...] = (100_000, 200_000, 500_000, 1_000_000, 2_000_000, 5_000_000,
+                                              10_000_000, 20_000_000, 50_000_000, 100_000_000)
 
     def __post_init__(self):
         if self.algo not in ALGOS:
@@ -178,12 +181,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     "e2e": {},
     # a CPU run of a few minutes
     "e2e_quick": {"train.num_envs": 32, "train.env_steps": 40_000, "train.log_every": 4000, "train.eval_every": 20_000,
-                  "train.checkpoint_every": 20_000, "train.eval_targets": "random:32:0", "sim.ik": "closed_form",
+                  "train.checkpoint_every": 20_000, "train.checkpoint_milestones": (20_000,),
+                  "train.eval_targets": "random:32:0", "sim.ik": "closed_form",
                   "offpolicy.buffer_capacity": 100_000, "offpolicy.updates_per_step": 0.05,
                   "ppo.batch_size": 64, "ppo.num_minibatches": 4, "ppo.unroll_length": 10},
     # CI-sized smoke run
     "e2e_tiny": {"train.num_envs": 4, "train.env_steps": 160, "train.log_every": 40, "train.eval_every": 80,
-                 "train.checkpoint_every": 80, "train.eval_targets": "random:4:0", "sim.ik": "closed_form",
+                 "train.checkpoint_every": 80, "train.checkpoint_milestones": (80,), "train.eval_targets": "random:4:0", "sim.ik": "closed_form",
                  "offpolicy.random_steps": 40, "offpolicy.buffer_capacity": 1000, "offpolicy.train_every": 8,
                  "offpolicy.updates_per_step": 0.25, "td3.hidden": 8, "td3.batch_size": 16,
                  "ppo.batch_size": 4, "ppo.num_minibatches": 2, "ppo.unroll_length": 5, "ppo.num_updates_per_batch": 1,

@@ -122,7 +122,7 @@ def ms_control(xp, robot, params, ecfg: EnvConfig, timeout: float, phase: Phase,
         fall=xp.where(fall_now, ecfg.fall_cost, 0.0),
         joint_range=xp.sum(reward.activation(xp, q_des, lo, hi)),
         joint_torque=xp.sum(reward.activation(xp, tau_ff, -params.tau_max, params.tau_max)),
-        no_touchdown=xp.where(timeout_now, ecfg.no_touchdown_cost, 0.0),
+        no_touchdown=xp.where(timeout_now & ~touchdown_now, ecfg.no_touchdown_cost, 0.0),
         smoothness=smooth,
     )
     distance = xp.sqrt(xp.sum((com_p - target) ** 2))

@@ -159,3 +159,81 @@ def write_summary(results: list[dict], path: str) -> str:
     with open(path, "w") as f:
         json.dump([{k: clean(v) for k, v in row.items()} for row in rows], f, indent=2)
     return path
+
+
+def write_report(results: list[dict], run_dir: str, targets_spec: str, path: str) -> str:
+    """A Markdown table of the evaluations, with the MJX - MuJoCo C gap where both ran."""
+    lines = [f"# E2E evaluation of {run_dir}", "", f"targets: {targets_spec}", "",
+             "| env steps | agent | engine | front RPE % | back RPE % | RPE <= 10 % | touchdown | fall | timeout |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        s = r["summary"]
+        lines.append(f"| {r['step']} | {r['agent']} | {r['engine']} | {s['front_mean_rpe']:.1f} | {s['back_mean_rpe']:.1f} "
+                     f"| {s['n_feasible']} | {s['n_touchdown']} | {s['n_fall']} | {s['n_timeout']} |")
+    pairs = {}
+    for r in results:
+        pairs.setdefault((r["step"], r["agent"]), {})[r["engine"]] = r["summary"]
+    gaps = [(k, v) for k, v in pairs.items() if len(v) == 2]
+    if gaps:
+        lines += ["", "MJX - MuJoCo C (RPE points): " + "; ".join(
+            f"{step} steps, agent {agent}: front {v['mjx']['front_mean_rpe'] - v['mujoco']['front_mean_rpe']:+.2f}, "
+            f"back {v['mjx']['back_mean_rpe'] - v['mujoco']['back_mean_rpe']:+.2f}" for (step, agent), v in gaps)]
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return path
+
+
+def evaluate_run(args) -> int:
+    """``eval.py RUN_DIR`` for an E2E run: its checkpoints (--step / --all), agents (--agent /
+    --all-agents) and engines (--engine mjx|mujoco|both) on --targets; --accurate and --sim change
+    the simulator. Writes RUN/eval (or --out): a CSV per evaluation, summary.json, report.md."""
+    import sys
+
+    from jumpjax.e2e.run import E2ERunDir
+    from jumpjax.task.targets import load_targets
+
+    try:
+        run = E2ERunDir(args.run_dir)
+        targets = load_targets(args.targets)
+        agents = list(range(len(run.agents))) if args.all_agents else [args.agent]
+        if not 0 <= agents[0] < len(run.agents):
+            raise ValueError(f"--agent {args.agent}: {args.run_dir} has {len(run.agents)} agent(s)")
+        saved = run.checkpoint_steps(agents[0])
+        if not saved:
+            raise ValueError(f"{args.run_dir} has no checkpoint")
+        steps = saved if args.all else [saved[-1] if args.step is None else args.step]
+        if steps[0] not in saved:
+            raise ValueError(f"no checkpoint at step {steps[0]} in {args.run_dir}; saved: {saved}")
+        unsupported = [name for name in ("oracle", "video", "baseline") if getattr(args, name, None)]
+        if unsupported:
+            raise ValueError(f"--{unsupported[0]} is not available for an E2E run")
+        cfg = eval_config(run.cfg, args.accurate, [f"sim.{item}" for item in args.sim])
+    except (ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    engines = ENGINES if args.engine == "both" else (args.engine,)
+    out = args.out or os.path.join(args.run_dir, "eval")
+    env = JumpEnv(cfg) if "mjx" in engines else None
+    compiled, results = None, []
+    for step in steps:
+        for agent in agents:
+            act, actor, _ = run.load_actor(step, agent)
+            for engine in engines:
+                if engine == "mjx":
+                    with env.sim._precision():
+                        compiled = compiled or jax.jit(lambda a, t: rollout_mjx(env, act, a, t))
+                        result = evaluate(cfg, act, actor, targets, engine, env, compiled)
+                else:
+                    result = evaluate(cfg, act, actor, targets, engine)
+                result.update(step=step, agent=agent)
+                write_csv(result, os.path.join(out, f"targets_step{step}_agent{agent:03d}_{engine}.csv"))
+                results.append(result)
+                s = result["summary"]
+                print(f"{step} env steps, agent {agent}, {engine}: front {s['front_mean_rpe']:.1f} %, "
+                      f"back {s['back_mean_rpe']:.1f} %, RPE <= 10 %: {s['n_feasible']}/{len(targets)} "
+                      f"({result['seconds']:.1f} s)", flush=True)
+    written = [write_summary(results, os.path.join(out, "summary.json")),
+               write_report(results, args.run_dir, args.targets, os.path.join(out, "report.md"))]
+    print("\n".join(["wrote:"] + [f"  {p}" for p in written]))
+    return 0

@@ -10,20 +10,21 @@ in ``train``'s locals). Agents of several seeds train one after another.
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import json
 import math
 import os
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jumpjax.e2e import config as e2e_config
 from jumpjax.e2e import evaluate as e2e_evaluate
 from jumpjax.e2e import ppo as e2e_ppo
 from jumpjax.e2e import td3 as e2e_td3
-from jumpjax.e2e.env import JumpEnv, STATS
+from jumpjax.e2e.env import JumpEnv
 from jumpjax.grl import run_logs
 from jumpjax.runs import checkpoint
 from jumpjax.runs.run_dir import Agent
@@ -144,6 +145,24 @@ def stats_of(env_state) -> dict:
     return {k: float(np.sum(np.asarray(v, dtype=np.float64))) for k, v in env_state.info["stats"].items()}
 
 
+def kept_steps(saved: list[int], milestones) -> set[int]:
+    """The checkpoints to keep besides the latest: the first saved at or after each milestone."""
+    saved = sorted(saved)
+    return {next(s for s in saved if s >= m) for m in milestones if saved and saved[-1] >= m}
+
+
+def save_checkpoint(directory: str, step: int, state, milestones) -> None:
+    """Saves ``state`` at ``step``; of the earlier ones only the milestones' stay."""
+    checkpoint.save(directory, step, jax.device_get(state), kept_steps(checkpoint.steps(directory) + [step], milestones))
+
+
+def canonical(tree):
+    """A fresh and a restored state with the same types, weak or not, and both committed to the
+    first device (restored arrays are, fresh ones not): one compiled program runs both."""
+    return jax.device_put(jax.tree.map(lambda x: jnp.astype(jnp.asarray(x), jnp.asarray(x).dtype), tree),
+                          jax.devices()[0])
+
+
 def chunk_logs(now: dict, before: dict, seconds: float, steps: int, extra: dict) -> dict:
     """Means over the episodes that ended in the chunk (RPE in %), and the chunk's env steps/s."""
     n = now["episodes"] - before["episodes"]
@@ -155,12 +174,33 @@ def chunk_logs(now: dict, before: dict, seconds: float, steps: int, extra: dict)
     return {k: np.asarray([v]) for k, v in logs.items()}
 
 
+class _Programs:
+    """The env and the TD3 chunk of a configuration, compiled once per process: the trainers of one
+    configuration (a resumed run in the same process, the tests) share them."""
+
+    def __init__(self, cfg: e2e_config.E2EConfig):
+        self.env = JumpEnv(cfg)
+        hp = e2e_td3.hparams(cfg)
+        self.jitted = jax.jit(lambda s, e: e2e_td3.train_chunk(self.env, cfg, hp, s, e), donate_argnums=0)
+        self.init = jax.jit(lambda seed: e2e_td3.init(self.env, cfg, seed))  # a fresh TD3 state
+        self.compiled = None
+
+    def td3_chunk(self, state):
+        if self.compiled is None:
+            self.compiled = self.jitted.lower(state, np.int32(0)).compile()
+        return self.compiled
+
+
+_programs = functools.lru_cache(maxsize=4)(_Programs)
+
+
 class Trainer:
     """Trains the agents of an E2E run (``train.algo``: td3 or ppo)."""
 
     def __init__(self, run: E2ERunDir):
         self.run, self.cfg = run, run.cfg
-        self.env = JumpEnv(self.cfg)
+        self._programs = _programs(self.cfg)
+        self.env = self._programs.env
         self.eval_targets = load_targets(self.cfg.train.eval_targets)
         self._eval = None
 
@@ -201,18 +241,16 @@ class Trainer:
 
     # ---- TD3 -----------------------------------------------------------------------------
     def _train_td3(self, agent: int, resume: bool, stop_after, progress: bool) -> dict:
-        cfg, env, tc = self.cfg, self.env, self.cfg.train
+        cfg, tc = self.cfg, self.cfg.train
         seed, directory = self.run.agents[agent].seed, self.run.checkpoint_dir(agent)
-        hp = e2e_td3.hparams(cfg)
-        like = e2e_td3.init(env, cfg, seed)
+        like = self._programs.init(np.int32(seed))
         start = (self.run.checkpoint_steps(agent) or [0])[-1] if resume else 0
-        state = checkpoint.restore(directory, start, like) if start else like
+        state = canonical(checkpoint.restore(directory, start, like) if start else like)
         if int(state.env_steps) != start:
             raise checkpoint.CheckpointError(f"{directory}/{start} holds env step count {int(state.env_steps)}")
         end = self.total_steps() if stop_after is None else min(stop_after, self.total_steps())
         t = time.perf_counter()
-        chunk = jax.jit(lambda s, e: e2e_td3.train_chunk(env, cfg, hp, s, e), donate_argnums=0)
-        chunk = chunk.lower(state, np.int32(0)).compile()
+        chunk = self._programs.td3_chunk(state)
         compile_s = time.perf_counter() - t
         act = e2e_td3.policy_fn(cfg)
         loggers = self._loggers(agent, start, end, progress)
@@ -237,7 +275,7 @@ class Trainer:
                 for log in loggers:
                     log(run_logs.LogRow(now_steps, train_s, row_logs, evals, STEP_KEY))
                 if save:
-                    checkpoint.save(directory, now_steps, jax.device_get(state), set())
+                    save_checkpoint(directory, now_steps, state, tc.checkpoint_milestones)
                 steps, before = now_steps, now
         finally:
             for log in loggers:
@@ -289,8 +327,8 @@ class Trainer:
             for log in loggers:
                 log(run_logs.LogRow(step, box["train_s"], row_logs, evals, STEP_KEY))
             if self._due(box["steps"], step, tc.checkpoint_every, end):
-                checkpoint.save(directory, step, jax.device_get(dict(training_state=training_state,
-                                                                     env_state=env_state)), set())
+                save_checkpoint(directory, step, dict(training_state=training_state, env_state=env_state),
+                                tc.checkpoint_milestones)
             box.update(steps=step, before=now, t=time.perf_counter())
 
         try:

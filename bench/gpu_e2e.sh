@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# The E2E baseline (issue 9) on one GPU, in stages that each fit one device command:
+#   bench/gpu_e2e.sh throughput                       # env steps/s at N = 4096 and 8192
+#   bench/gpu_e2e.sh ppo  ENV_STEPS TIMEOUT_S [train.py args...]   # brax PPO, N = 4096 (resumes RUN if it exists)
+#   bench/gpu_e2e.sh td3  ENV_STEPS TIMEOUT_S [train.py args...]   # jumpjax TD3, N = 4096 (resumes likewise)
+#   bench/gpu_e2e.sh eval ppo|td3                     # the latest checkpoint on the 726 grid, MJX and MuJoCo C
+# e.g. ppo 1000000 540, then ppo 100000000 540 repeatedly (each call resumes and stops at its timeout
+# with the last chunk's checkpoint), td3 1000000 540, eval ppo, eval td3.
+# Writes logs, metrics and evaluations under $OUT/e2e_<algo> (checkpoints stay in /tmp/runs).
+set -u
+stage=$1; shift
+out=${OUT:-/tmp/out}; mkdir -p "$out"
+python3 -c "import jax, mujoco, brax; print('jax', jax.__version__, 'mujoco', mujoco.__version__, 'brax', brax.__version__, jax.devices()[0].device_kind)" | tee "$out/versions.txt"
+case "$stage" in
+  throughput)
+    python3 bench/e2e_throughput.py --envs 4096 8192 --steps 200 --json "$out/e2e_throughput.json" 2>&1 | grep -v Warning | tee "$out/e2e_throughput.log"
+    ;;
+  ppo|td3)
+    steps=$1; limit=$2; shift 2
+    run=/tmp/runs/e2e_$stage; dest=$out/e2e_$stage; mkdir -p "$dest"
+    if [ -f "$run/config.json" ]; then
+      args=(--resume "$run")  # the saved env_steps budget holds; raise it with a new run
+    else
+      args=(--method e2e --algo "$stage" --preset e2e --run-dir "$run" --set "train.env_steps=$steps" "$@")
+    fi
+    start=$(date +%s.%N)
+    timeout --signal=INT "$limit" python3 train.py "${args[@]}" --cache-dir "/tmp/xla-e2e-$stage" --no-progress 2>&1 | grep -v Warning | tee -a "$dest/train.log"
+    end=$(date +%s.%N)
+    python3 -c "print('wall clock of train.py: %.1f s' % ($end - $start))" | tee -a "$dest/train.log"
+    (cd "$run" && find . \( -name "*.csv" -o -name "*.json" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$dest") || true
+    ;;
+  eval)
+    algo=$1; run=/tmp/runs/e2e_$algo; dest=$out/e2e_$algo; mkdir -p "$dest"
+    timeout "${EVAL_TIMEOUT:-500}" python3 eval.py "$run" --engine both --out "$dest/eval" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval.log"
+    ;;
+  *)
+    echo "unknown stage $stage: throughput, ppo, td3 or eval" >&2; exit 2
+    ;;
+esac

@@ -1,0 +1,70 @@
+"""E2E evaluation (issue 9): the same policy jumped in MJX and in MuJoCo C (the same control logic,
+two physics engines), the RPE and masks of GRL, and ``eval.py``'s E2E path (CSV, summary, report).
+
+A freshly initialised TD3 actor acts (the check is the engines' agreement, not the policy's skill).
+"""
+
+import argparse
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from jumpjax.agents import td3
+from jumpjax.e2e import config as e2e_config, evaluate
+from jumpjax.e2e.run import E2ERunDir, is_e2e_run
+from jumpjax.runs import checkpoint
+
+TARGETS = np.array([[0.1, 0.0, 0.25], [-0.05, 0.05, 0.3]])
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """An E2E run directory whose one checkpoint (step 0) holds a fresh actor."""
+    cfg = e2e_config.make_config("e2e_tiny")
+    path = str(tmp_path_factory.mktemp("e2e_eval") / "run")
+    run = E2ERunDir.create(path, cfg, [0], {})
+    with jax.enable_x64(False):
+        actor = td3.init(jax.random.PRNGKey(1), cfg.td3, 25, 3).actor_params
+    checkpoint.save(run.checkpoint_dir(0), 0, dict(agent=dict(actor_params=jax.device_get(actor))), set())
+    return run
+
+
+@pytest.fixture(scope="module")
+def both(run):
+    act, actor, step = run.load_actor()
+    assert step == 0
+    return {engine: evaluate.evaluate(run.cfg, act, actor, TARGETS, engine) for engine in evaluate.ENGINES}
+
+
+def test_mjx_and_mujoco_c_agree(run, both):
+    mjx, c = both["mjx"]["per_target"], both["mujoco"]["per_target"]
+    assert mjx["ended"].all() and c["ended"].all()
+    for key in ("touchdown", "fall", "timeout"):
+        np.testing.assert_array_equal(mjx[key], c[key])
+    np.testing.assert_allclose(mjx["c_end"], c["c_end"], atol=0.01)
+    np.testing.assert_allclose(mjx["rpe"], c["rpe"], atol=0.02)
+    expected = np.linalg.norm(c["c_end"] - TARGETS, axis=1) / np.linalg.norm(TARGETS - run.cfg.sim.c0, axis=1)
+    np.testing.assert_allclose(c["rpe"], expected)
+    assert both["mjx"]["summary"]["n_targets"] == 2 and both["mjx"]["summary"]["n_front"] == 1
+
+
+def test_eval_cli_path(run, tmp_path):
+    assert is_e2e_run(run.path)
+    targets = tmp_path / "targets.csv"
+    np.savetxt(targets, TARGETS, delimiter=",", header="x,y,z", comments="")
+    out = tmp_path / "eval"
+    args = argparse.Namespace(run_dir=run.path, targets=str(targets), all_agents=False, agent=0, all=False, step=None,
+                              engine="mujoco", accurate=False, sim=[], out=str(out), oracle=False, video=0,
+                              baseline=None)
+    assert evaluate.evaluate_run(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert [s["engine"] for s in summary] == ["mujoco"] and summary[0]["n_targets"] == 2
+    rows = (out / "targets_step0_agent000_mujoco.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("target_x,target_y,target_z,rpe")
+    assert "| 0 | 0 | mujoco |" in (out / "report.md").read_text()
+    bad = argparse.Namespace(**{**vars(args), "step": 5})
+    assert evaluate.evaluate_run(bad) == 2
+    with pytest.raises(ValueError, match="targets must have shape"):
+        evaluate.evaluate(run.cfg, *run.load_actor()[:2], TARGETS[0], "mujoco")
