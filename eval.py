@@ -178,6 +178,12 @@ def main(argv=None):
 
     cache = xla_cache.enable(args.cache_dir)
     print(f"XLA compilation cache: {cache or 'off'}")
+    from jumpjax.e2e.config import is_e2e_run
+
+    if is_e2e_run(args.run_dir):  # the E2E baseline (issue 9): jumpjax/e2e/evaluate.py
+        from jumpjax.e2e.evaluate import evaluate_run
+
+        return evaluate_run(args)
 
     from jumpjax.evaluation import evaluate, render
     from jumpjax.jump import model

@@ -273,5 +273,16 @@ def from_dict(data: dict) -> E2EConfig:
     return E2EConfig(**parts)
 
 
+def is_e2e_run(path: str) -> bool:
+    """Whether the run directory ``path`` holds an E2E run (config.json says ``"method": "e2e"``)."""
+    import os
+
+    try:
+        with open(os.path.join(path, "config.json")) as f:
+            return json.load(f).get("method") == "e2e"
+    except (OSError, ValueError, AttributeError, TypeError):
+        return False
+
+
 def dumps(cfg: E2EConfig, **extra) -> str:
     return json.dumps(dict(to_dict(cfg), **extra), indent=2)

@@ -205,7 +205,8 @@ def evaluate_run(args) -> int:
         steps = saved if args.all else [saved[-1] if args.step is None else args.step]
         if steps[0] not in saved:
             raise ValueError(f"no checkpoint at step {steps[0]} in {args.run_dir}; saved: {saved}")
-        unsupported = [name for name in ("oracle", "video", "baseline") if getattr(args, name, None)]
+        unsupported = [name for name in ("oracle", "video", "baseline", "perturb", "robustness")
+                       if getattr(args, name, None)]
         if unsupported:
             raise ValueError(f"--{unsupported[0]} is not available for an E2E run")
         cfg = eval_config(run.cfg, args.accurate, [f"sim.{item}" for item in args.sim])

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jumpjax.e2e import config as e2e_config
+from jumpjax.e2e.config import is_e2e_run
 from jumpjax.e2e import evaluate as e2e_evaluate
 from jumpjax.e2e import ppo as e2e_ppo
 from jumpjax.e2e import td3 as e2e_td3
@@ -31,15 +32,6 @@ from jumpjax.runs.run_dir import Agent
 from jumpjax.task.targets import load_targets
 
 STEP_KEY = "env_steps"
-
-
-def is_e2e_run(path: str) -> bool:
-    """Whether ``path`` holds an E2E run (its config.json says ``"method": "e2e"``)."""
-    try:
-        with open(os.path.join(path, "config.json")) as f:
-            return json.load(f).get("method") == "e2e"
-    except (OSError, ValueError, AttributeError):
-        return False
 
 
 class E2ERunDir:
