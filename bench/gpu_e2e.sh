@@ -4,8 +4,11 @@
 #   bench/gpu_e2e.sh ppo  ENV_STEPS TIMEOUT_S [train.py args...]   # brax PPO, N = 4096 (resumes RUN if it exists)
 #   bench/gpu_e2e.sh td3  ENV_STEPS TIMEOUT_S [train.py args...]   # jumpjax TD3, N = 4096 (resumes likewise)
 #   bench/gpu_e2e.sh eval ppo|td3                     # the latest checkpoint on the 726 grid, MJX and MuJoCo C
-# e.g. ppo 1000000 540, then ppo 100000000 540 repeatedly (each call resumes and stops at its timeout
-# with the last chunk's checkpoint), td3 1000000 540, eval ppo, eval td3.
+# e.g. ppo 100000000 540 (creates the run with a 100M-step budget; checkpoints every 200k steps, the
+# 1M milestone kept), repeated: each later call resumes from the last checkpoint until its timeout;
+# td3 1000000 540 --set offpolicy.updates_per_step=0.05 (1 update per step at N = 4,096 is 4,096
+# updates per env step of all envs); then eval ppo, eval td3. The run directories live in /tmp/runs,
+# so all calls must land on the same warm machine.
 # Writes logs, metrics and evaluations under $OUT/e2e_<algo> (checkpoints stay in /tmp/runs).
 set -u
 stage=$1; shift
@@ -31,7 +34,9 @@ case "$stage" in
     ;;
   eval)
     algo=$1; run=/tmp/runs/e2e_$algo; dest=$out/e2e_$algo; mkdir -p "$dest"
-    timeout "${EVAL_TIMEOUT:-500}" python3 eval.py "$run" --engine both --out "$dest/eval" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval.log"
+    # every kept checkpoint in MJX (the learning curve against env steps), the latest also in MuJoCo C
+    timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --all --engine mjx --accurate --out "$dest/eval_mjx" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mjx.log"
+    timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --engine both --accurate --out "$dest/eval_both" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_both.log"
     ;;
   *)
     echo "unknown stage $stage: throughput, ppo, td3 or eval" >&2; exit 2
