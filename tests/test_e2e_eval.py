@@ -6,6 +6,7 @@ A freshly initialised TD3 actor acts (the check is the engines' agreement, not t
 
 import argparse
 import json
+import os
 
 import jax
 import numpy as np
@@ -68,3 +69,35 @@ def test_eval_cli_path(run, tmp_path):
     assert evaluate.evaluate_run(bad) == 2
     with pytest.raises(ValueError, match="targets must have shape"):
         evaluate.evaluate(run.cfg, *run.load_actor()[:2], TARGETS[0], "mujoco")
+
+
+def _fake_run(path, config, rows):
+    os.makedirs(path / "agent_000")
+    (path / "config.json").write_text(json.dumps(config))
+    keys = list(rows[0])
+    lines = [",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]
+    (path / "agent_000" / "metrics.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_comparison_table_and_figure(tmp_path):
+    from jumpjax.e2e import compare
+
+    ev = lambda n, f, b: dict(eval_n_feasible=n, eval_front_mean_rpe=f, eval_back_mean_rpe=b)
+    _fake_run(tmp_path / "grl", {"train": {"episodes": 2000}},
+              [dict(episodes=1000, wall_s=10.0, reward=1, **ev(100, 40.0, 45.0)),
+               dict(episodes=1500, wall_s=15.0, reward=1, **{k: "" for k in ev(0, 0, 0)}),
+               dict(episodes=2000, wall_s=20.0, reward=2, **ev(250, 20.5, 25.25))])
+    _fake_run(tmp_path / "ppo", {"method": "e2e", "train": {"algo": "ppo"}},
+              [dict(env_steps=5000, wall_s=3.0, episodes=40, **ev(0, 150.0, 160.0)),
+               dict(env_steps=10000, wall_s=6.5, episodes=90, **ev(2, 120.0, 130.0))])
+    grl, ppo = compare.load_curve(str(tmp_path / "grl")), compare.load_curve(str(tmp_path / "ppo"))
+    assert (grl["label"], ppo["label"]) == ("GRL", "E2E-PPO")
+    np.testing.assert_array_equal(grl["env_steps"], [1000, 2000])  # one decision per GRL episode; eval rows only
+    np.testing.assert_array_equal(ppo["episodes"], [40, 90])
+    table = compare.markdown([grl, ppo], "CPU")
+    assert "| GRL | 2,000 | 2,000 | 20 | 250 | 20.5 | 25.2 |" in table
+    assert "| E2E-PPO | 10,000 | 90 | 6 | 2 | 120.0 | 130.0 |" in table and table.startswith("Device: CPU")
+    assert os.path.getsize(compare.figure([grl, ppo], str(tmp_path / "out" / "c.png"))) > 10_000
+    _fake_run(tmp_path / "none", {"train": {}}, [dict(episodes=1, wall_s=1.0, eval_n_feasible="")])
+    with pytest.raises(ValueError, match="no evaluation rows"):
+        compare.load_curve(str(tmp_path / "none"))

@@ -1,0 +1,83 @@
+"""GRL against E2E: learning curves and a table from the runs' in-training evaluations.
+
+Each run's ``agent_000/metrics.csv`` holds, on its evaluation rows, ``eval_n_feasible``,
+``eval_front_mean_rpe`` and ``eval_back_mean_rpe`` (the 726 grid when ``train.eval_targets`` is
+``grid``) beside its clock (``wall_s``) and its counts: GRL counts ``episodes`` (one decision each,
+so its env steps are its episodes), E2E ``env_steps`` and ``episodes``. ``bench/e2e_compare.py``
+is the command line.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import numpy as np
+
+METRICS = (("eval_n_feasible", "targets with RPE <= 10 %"), ("eval_front_mean_rpe", "front RPE %"),
+           ("eval_back_mean_rpe", "back RPE %"))
+AXES = (("env_steps", "environment steps (GRL: one per episode)"), ("episodes", "episodes"),
+        ("wall_s", "training wall clock [s]"))
+
+
+def label_of(run_dir: str) -> str:
+    """GRL, E2E-TD3 or E2E-PPO, from the run's config.json."""
+    with open(os.path.join(run_dir, "config.json")) as f:
+        data = json.load(f)
+    if data.get("method") == "e2e":
+        return f"E2E-{data['train']['algo'].upper()}"
+    return "GRL"
+
+
+def load_curve(run_dir: str, label: str | None = None) -> dict:
+    """The evaluation rows of agent 0: every axis and metric as float arrays."""
+    path = os.path.join(run_dir, "agent_000", "metrics.csv")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path} not found: not a trained run directory")
+    with open(path) as f:
+        rows = [r for r in csv.DictReader(f) if r.get("eval_n_feasible", "") != ""]
+    if not rows:
+        raise ValueError(f"{path} has no evaluation rows (train.eval_every 0?)")
+    label = label or label_of(run_dir)
+    column = lambda name: np.array([float(r[name]) for r in rows])
+    curve = {name: column(name) for name, _ in METRICS}
+    curve.update(episodes=column("episodes"), wall_s=column("wall_s"),
+                 env_steps=column("env_steps") if "env_steps" in rows[0] else column("episodes"))
+    return dict(curve, label=label, run_dir=run_dir)
+
+
+def markdown(curves: list[dict], device: str = "") -> str:
+    """One row per run: its last evaluation and what it cost."""
+    lines = ["| method | env steps | episodes | wall clock s | RPE <= 10 % | front RPE % | back RPE % |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for c in curves:
+        lines.append(f"| {c['label']} | {c['env_steps'][-1]:,.0f} | {c['episodes'][-1]:,.0f} | {c['wall_s'][-1]:,.0f} "
+                     f"| {c['eval_n_feasible'][-1]:.0f} | {c['eval_front_mean_rpe'][-1]:.1f} "
+                     f"| {c['eval_back_mean_rpe'][-1]:.1f} |")
+    return (f"Device: {device}\n\n" if device else "") + "\n".join(lines) + "\n"
+
+
+def figure(curves: list[dict], path: str) -> str:
+    """3 metrics (rows) against env steps, episodes and wall clock (columns), log x."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(METRICS), len(AXES), figsize=(13, 9), squeeze=False)
+    for i, (metric, metric_label) in enumerate(METRICS):
+        for j, (axis, axis_label) in enumerate(AXES):
+            ax = axes[i][j]
+            for c in curves:
+                ax.plot(np.maximum(c[axis], 1), c[metric], marker="o", ms=3, label=c["label"])
+            ax.set_xscale("log")
+            ax.set_xlabel(axis_label)
+            ax.set_ylabel(metric_label)
+            ax.grid(alpha=0.3)
+    axes[0][0].legend()
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
