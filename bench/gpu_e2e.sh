@@ -4,6 +4,7 @@
 #   bench/gpu_e2e.sh ppo  ENV_STEPS TIMEOUT_S [train.py args...]   # brax PPO, N = 4096 (resumes RUN if it exists)
 #   bench/gpu_e2e.sh td3  ENV_STEPS TIMEOUT_S [train.py args...]   # jumpjax TD3, N = 4096 (resumes likewise)
 #   bench/gpu_e2e.sh eval ppo|td3                     # the latest checkpoint on the 726 grid, MJX and MuJoCo C
+#   bench/gpu_e2e.sh compare GRL_RUN_DIR              # the table and figure: GRL, E2E-TD3, E2E-PPO
 # e.g. ppo 100000000 540 (creates the run with a 100M-step budget; checkpoints every 200k steps, the
 # 1M milestone kept), repeated: each later call resumes from the last checkpoint until its timeout;
 # td3 1000000 540 --set offpolicy.updates_per_step=0.05 (1 update per step at N = 4,096 is 4,096
@@ -38,7 +39,12 @@ case "$stage" in
     timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --all --engine mjx --accurate --out "$dest/eval_mjx" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mjx.log"
     timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --engine both --accurate --out "$dest/eval_both" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_both.log"
     ;;
+  compare)
+    grl=$1  # a GRL run directory trained on the same card (e.g. train.py --preset fast)
+    device=$(python3 -c "import jax; print(jax.devices()[0].device_kind)")
+    python3 bench/e2e_compare.py "$grl" /tmp/runs/e2e_td3 /tmp/runs/e2e_ppo --out "$out/e2e_comparison" --device "$device" 2>&1 | tee "$out/e2e_comparison.log"
+    ;;
   *)
-    echo "unknown stage $stage: throughput, ppo, td3 or eval" >&2; exit 2
+    echo "unknown stage $stage: throughput, ppo, td3, eval or compare" >&2; exit 2
     ;;
 esac
