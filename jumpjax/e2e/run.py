@@ -348,6 +348,14 @@ def main(args) -> int:
 
     from jumpjax.runs import xla_cache
 
+    if getattr(args, "deterministic", False):
+        from jumpjax.runs import determinism
+
+        try:  # XLA's deterministic GPU ops, before the backend starts (not recorded in an E2E config)
+            determinism.enable()
+        except RuntimeError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     cache = xla_cache.enable(args.cache_dir)
     print(f"XLA compilation cache: {cache or 'off'}")
 
