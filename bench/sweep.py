@@ -57,6 +57,8 @@ STUDY = (
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),
     Cell("width512", {"td3.hidden": 512}),
+    Cell("cylinder", {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)},
+         "training targets over the test grid's extent (r <= 0.78, z <= 0.6)"),
 )
 FIRST = ("reference", "twin", "updates2", "layernorm")  # bench/gpu_sweep.sh's default
 
@@ -122,7 +124,8 @@ def programs(cells: list[Cell]) -> list[dict]:
 
 
 def _override_strings(overrides: dict) -> list[str]:
-    return [f"{k}={json.dumps(v) if isinstance(v, bool) else v}" for k, v in overrides.items()]
+    text = lambda v: json.dumps(v) if isinstance(v, bool) else ",".join(map(str, v)) if isinstance(v, (tuple, list)) else v
+    return [f"{k}={text(v)}" for k, v in overrides.items()]
 
 
 def _resolve_run(overrides: dict, cfg) -> dict:

@@ -256,3 +256,26 @@ def test_scatter_check_passes_here_and_catches_dropped_updates():
     dropping = lambda zeros, index, values: zeros.at[index[1:]].set(values[1:])  # the bug of jax issue 27796
     with pytest.raises(RuntimeError, match="scatter gives wrong results"):
         determinism.check_scatter(dropping)
+
+
+def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_and_z():
+    from jumpjax.task import targets as target_sets
+
+    base = make_config("tiny")
+    assert (base.train.target_r_max, base.train.target_z_range) == (target_sets.TRAINING_R_MAX,
+                                                                    target_sets.TRAINING_Z_RANGE)
+    key, index = jax.random.PRNGKey(3), jnp.arange(600)
+    default = np.asarray(trainer.targets_of(index, key, base))
+    draw = lambda j: target_sets.sample_training_targets(jax.random.fold_in(key, j // 6), 1)[0]
+    np.testing.assert_array_equal(default, np.asarray(jax.vmap(draw)(index)))  # today's stream, bit for bit
+    wide = np.asarray(trainer.targets_of(index, key, make_config(
+        "tiny", ["train.target_r_max=0.78", "train.target_z_range=0.25,0.6"])))
+    # the same uniform draws: the angle is kept, r scales by 0.78 / 0.65, z - 0.25 by 0.35 / 0.25
+    np.testing.assert_allclose(np.arctan2(wide[:, 1], wide[:, 0]), np.arctan2(default[:, 1], default[:, 0]), atol=1e-9)
+    np.testing.assert_allclose(np.hypot(wide[:, 0], wide[:, 1]), np.hypot(default[:, 0], default[:, 1]) * 0.78 / 0.65,
+                               rtol=1e-6)
+    np.testing.assert_allclose(wide[:, 2] - 0.25, (default[:, 2] - 0.25) * 0.35 / 0.25, rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="target_z_range two heights"):
+        make_config("tiny", ["train.target_z_range=0.5,0.25"])
+    with pytest.raises(ValueError, match="target_r_max must be > 0"):
+        make_config("tiny", ["train.target_r_max=0"])

@@ -132,7 +132,11 @@ def test_cells_group_into_programs_by_their_static_overrides():
     assert sweep.is_traced("td3.lr") and sweep.is_traced("sim.kp") and not sweep.is_traced("train.updates_per_episode")
     # every cell's overrides are valid config fields
     for cell in sweep.STUDY:
-        make_config("tiny", [f"{k}={1.0 if v == sweep.RUN else v}" for k, v in cell.overrides.items()])
+        cfg = make_config("tiny", sweep._override_strings({k: 1.0 if v == sweep.RUN else v for k, v in cell.overrides.items()}))
+        static, _ = sweep.split(cell)
+        for key, value in static.items():  # the static overrides reach the config as given
+            section, name = key.split(".")
+            assert getattr(getattr(cfg, section), name) == value, (cell.name, key)
 
 
 def test_budgets_and_bad_input():

@@ -88,8 +88,10 @@ def init_agent(sim: Simulator, seed: int, cfg: RunConfig) -> AgentState:
 
 def targets_of(index, target_key, cfg: RunConfig):
     """Targets of episodes ``index`` (any shape): episode j uses target j // target_repeat of the
-    run's target stream."""
-    draw = lambda j: sample_training_targets(jax.random.fold_in(target_key, j // cfg.train.target_repeat), 1)[0]
+    run's target stream (the cylinder ``train.target_r_max``, ``train.target_z_range``)."""
+    tc = cfg.train
+    draw = lambda j: sample_training_targets(jax.random.fold_in(target_key, j // tc.target_repeat), 1,
+                                             tc.target_r_max, tc.target_z_range)[0]
     return jax.vmap(draw)(index.reshape(-1)).reshape(index.shape + (3,))
 
 

@@ -31,6 +31,8 @@ class TrainConfig:
     updates_per_episode: float = 1.0  # gradient steps per collected episode (reference: 1)
     random_episodes: int = 1280  # uniform random actions first; updates start after them
     target_repeat: int = 6  # consecutive episodes per target (reference tg_rep = 5 -> 6)
+    target_r_max: float = 0.65  # training targets: r ~ U[0, r_max] around the foot (the reference's cylinder)
+    target_z_range: tuple[float, float] = (0.25, 0.5)  # and z ~ U[z_range] (the test grid spans r <= 0.78, z <= 0.6)
     buffer_capacity: int = 1_000_000
     chunk_episodes: int = 1000  # episodes per chunk: the host sees the state (logs, eval) only then
     eval_every: int = 25_000  # episodes between evaluations on the 726-target grid (and at every milestone)
@@ -48,6 +50,10 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "random_episodes" else 1):
                 raise ValueError(f"train.{name} must be a positive int, got {value!r}")
+        z = self.target_z_range
+        if not (isinstance(self.target_r_max, (int, float)) and self.target_r_max > 0 and len(z) == 2 and 0 < z[0] < z[1]):
+            raise ValueError(f"train.target_r_max must be > 0 and train.target_z_range two heights 0 < lo < hi, "
+                             f"got {self.target_r_max!r} and {z!r}")
         if not isinstance(self.deterministic, bool):
             raise ValueError(f"train.deterministic must be a bool, got {self.deterministic!r}")
         if not self.updates_per_episode >= 0:
