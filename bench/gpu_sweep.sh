@@ -10,14 +10,14 @@
 #                                            # (deterministic); the table's last section lists the differences
 #
 # Options go to `bench/sweep.py run` (see `python3 bench/sweep.py list` for the cells). Programs
-# run in order; one starts only while >= 120 s of DEADLINE_S (default 510) remain and is stopped
+# run in order; one starts only while >= 120 s of DEADLINE_S (default 530) remain and is stopped
 # at the deadline, so the call ends in time and the table lists what finished. Checkpoints stay in
 # /tmp; $OUT/study gets every run dir's config, logs, metrics, result.json, eval_random.json and
 # study.json, and $OUT/study/table.md the table (`python3 bench/sweep.py summarise $OUT/study`
 # regenerates it from those files).
 set -u
 out=${OUT:-/tmp/out}/study; study=/tmp/study; mkdir -p "$out" "$study"
-end=$(( $(date +%s) + ${DEADLINE_S:-510} ))
+end=$(( $(date +%s) + ${DEADLINE_S:-530} ))
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices()[0].device_kind)" 2>&1 \
   | grep -v -i warp | tee "$out/versions.txt"
 sweep() { python3 bench/sweep.py run --study "$study" --deadline-s $(( end - $(date +%s) )) "$@" 2>&1 | grep -v -i warp; }
