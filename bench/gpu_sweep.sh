@@ -19,8 +19,8 @@ set -u
 out=${OUT:-/tmp/out}/study; study=/tmp/study; mkdir -p "$out" "$study"
 end=$(( $(date +%s) + ${DEADLINE_S:-530} ))
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices()[0].device_kind)" 2>&1 \
-  | grep -v -i warp | tee "$out/versions.txt"
-sweep() { python3 bench/sweep.py run --study "$study" --deadline-s $(( end - $(date +%s) )) "$@" 2>&1 | grep -v -i warp; }
+  | grep --line-buffered -v -i warp | tee "$out/versions.txt"
+sweep() { python3 bench/sweep.py run --study "$study" --deadline-s $(( end - $(date +%s) )) "$@" 2>&1 | grep --line-buffered -v -i warp; }
 if [ "${1:-}" = determinism ]; then
   shift
   sweep --cells reference --budget 12k --seeds 4 --tag a "$@"
@@ -34,4 +34,4 @@ else
   sweep "$@"
 fi
 (cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
-python3 bench/sweep.py summarise "$out" --out "$out/table.md" 2>&1 | grep -v -i warp
+python3 bench/sweep.py summarise "$out" --out "$out/table.md" 2>&1 | grep --line-buffered -v -i warp

@@ -277,6 +277,9 @@ def collect(study: str) -> list[dict]:
         if os.path.exists(os.path.join(study, d, "config.json")) or os.path.exists(os.path.join(study, d, "study.json")))
     if not dirs:
         raise ValueError(f"{study} holds no run directories (no */config.json)")
+    order = {c.name: i for i, c in enumerate(STUDY)}
+    first_cell = lambda path: (_read_json(os.path.join(path, "study.json")) or {}).get("cells", [{}])[0].get("name")
+    dirs.sort(key=lambda path: (order.get(first_cell(path), len(order)), path))  # the study's order
     rows = []
     for path in dirs:
         spec = _read_json(os.path.join(path, "study.json"))
@@ -328,9 +331,11 @@ def markdown(rows: list[dict]) -> str:
             f"front % ({random})", f"back % ({random})", f"≤ 10 % ({random})", "compile s", "train s",
             "program wall s", "status"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    repeated = {name for name in (r["cell"] for r in rows) if sum(q["cell"] == name for q in rows) > 1}
     for r in rows:
         shared = f" ({r['cells_in_program']} cells)" if r.get("cells_in_program", 1) > 1 else ""
-        cells = [r["cell"] + (" [det]" if r.get("deterministic") else ""), str(r["seeds"]), str(r.get("episodes") or "–")]
+        name = r["cell"] + (f" ({os.path.basename(os.path.normpath(r['run_dir']))})" if r["cell"] in repeated else "")
+        cells = [name + (" [det]" if r.get("deterministic") else ""), str(r["seeds"]), str(r.get("episodes") or "–")]
         for prefix in ("grid", "random"):
             cells += [_pm(r.get(f"{prefix}_front_mean_rpe"), 1), _pm(r.get(f"{prefix}_back_mean_rpe"), 1),
                       _pm(r.get(f"{prefix}_n_feasible"), 0)]
