@@ -371,6 +371,11 @@ def repeats(rows: list[dict]) -> list[dict]:
     return out
 
 
+def _diff(x: float) -> str:
+    """0 when bit-identical, tiny differences visible, others to 0.01."""
+    return "0" if x == 0 else f"{x:.2g}" if x < 0.01 else f"{x:.2f}"
+
+
 def _repeats_markdown(spread: list[dict]) -> str:
     if not spread:
         return ""
@@ -380,7 +385,7 @@ def _repeats_markdown(spread: list[dict]) -> str:
     for s in spread:
         runs = ", ".join(f"{d} ({n})" for d, n in zip(s["run_dirs"], s["agents"]))
         lines.append(f"| {s['cell']} | {'yes' if s['deterministic'] else 'no'} | {runs} | {len(s['seeds'])} | "
-                     f"{s['front_mean_rpe']:.2f} | {s['back_mean_rpe']:.2f} | {s['n_feasible']:.0f} |")
+                     f"{_diff(s['front_mean_rpe'])} | {_diff(s['back_mean_rpe'])} | {s['n_feasible']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
