@@ -4,7 +4,7 @@
 #
 #   bench/gpu_sweep.sh                       # cells reference, twin, updates2, layernorm; 25k episodes, 4 seeds
 #   bench/gpu_sweep.sh --cells lr3e-4,noise0.2,noise_decay,updates4 --budget 25k
-#   bench/gpu_sweep.sh --cells reference,twin --budget 100k     # about 2 programs of 4 seeds fit a call
+#   bench/gpu_sweep.sh --cells reference,twin --budget 100k     # one 4-seed 100k program fits a call, two only on a fast card
 #   bench/gpu_sweep.sh determinism           # issue 12 part 3: the reference cell at 12k episodes, 4 seeds, run
 #                                            # twice plain and twice with --deterministic, then seed 0 alone
 #                                            # (deterministic); the table's last section lists the differences
