@@ -45,8 +45,8 @@ def quiet_native_noise(patterns=NATIVE_NOISE) -> None:
     import sys
     import threading
 
-    if os.name != "posix" or getattr(quiet_native_noise, "_on", False):
-        return
+    if os.name != "posix" or getattr(quiet_native_noise, "_on", False) or sys.stderr is not sys.__stderr__:
+        return  # off POSIX, already on, or stderr redirected in-process (pytest's capture, a notebook)
     original = os.dup(2)
     sys.stderr.flush()
     sys.stderr = os.fdopen(os.dup(original), "w", buffering=1, errors="backslashreplace")
