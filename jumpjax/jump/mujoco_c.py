@@ -44,8 +44,8 @@ def steps(monopod, params: SimParams, target, action, every: int = 1, perturbati
             else perturbation.cast(np.float64, np))
     model = monopod.model if perturbation is None else perturbed_model(monopod, pert)
     actuator = perturbation_mod.actuator(params, pert)
-    queue = np.tile(monopod.initial_data.ctrl, (perturbation_mod.MAX_DELAY, 1))
     data = monopod.new_data()
+    queue = np.tile(data.ctrl, (perturbation_mod.MAX_DELAY, 1))  # the settled hold torque, as in MJX
     target = np.asarray(target, dtype=np.float64)
     plan, target, ep = episode.start(np, robot, np.asarray(action, dtype=np.float64), target,
                                      data.qpos.copy(), data.qvel.copy())
