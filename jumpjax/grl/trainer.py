@@ -80,7 +80,7 @@ def init_agent(sim: Simulator, seed: int, cfg: RunConfig) -> AgentState:
         agent=td3.init(agent_key, cfg.td3, OBS_DIM, ACT_DIM),
         buffer=replay.init_buffer(buffer_capacity(cfg), _example_transition(cfg)),
         key=key, target_key=target_key, episodes=jnp.zeros((), jnp.int32), started=jnp.zeros((), jnp.int32),
-        slots=pool.empty(sim, SimParams.default(), slots),
+        slots=pool.empty(sim, SimParams.default(), slots, perturbed=bool(cfg.sim.randomization)),
         slot_obs=jnp.zeros((slots, OBS_DIM), jnp.float32),
         slot_action=jnp.zeros((slots, ACT_DIM), jnp.float32),
     )

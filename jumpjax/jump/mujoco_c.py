@@ -40,10 +40,9 @@ def steps(monopod, params: SimParams, target, action, every: int = 1, perturbati
     The generator's return value (``StopIteration.value``) is the episode's ``JumpRecord``.
     """
     robot = monopod.robot
-    pert = (perturbation_mod.Perturbation.nominal(np.float64, np) if perturbation is None
-            else perturbation.cast(np.float64, np))
-    model = monopod.model if perturbation is None else perturbed_model(monopod, pert)
-    actuator = perturbation_mod.actuator(params, pert)
+    pert = None if perturbation is None else perturbation.cast(np.float64, np)
+    model = monopod.model if pert is None else perturbed_model(monopod, pert)
+    actuator = None if pert is None else perturbation_mod.actuator(params, pert)
     data = monopod.new_data()
     queue = np.tile(data.ctrl, (perturbation_mod.MAX_DELAY, 1))  # the settled hold torque, as in MJX
     target = np.asarray(target, dtype=np.float64)
@@ -62,7 +61,10 @@ def steps(monopod, params: SimParams, target, action, every: int = 1, perturbati
             break
         if apex_now:
             data.mocap_pos[0] = platform
-        data.ctrl[:], queue = perturbation_mod.delayed_torque(np, queue, tau, int(pert.delay))
+        if pert is None:
+            data.ctrl[:] = tau
+        else:
+            data.ctrl[:], queue = perturbation_mod.delayed_torque(np, queue, tau, int(pert.delay))
         mujoco.mj_step(model, data)
     yield data
     return episode.finish(np, robot, params, plan, target, ep)

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jumpjax.jump import perturbation
 from jumpjax.jump.simulator import JumpState, Simulator
 
 EMPTY = -1  # slot index of a slot that holds no jump
@@ -24,11 +25,13 @@ class Slots(NamedTuple):
     index: jax.Array  # (B,) int32 episode index of each slot's jump, or EMPTY
 
 
-def empty(sim: Simulator, params, slots: int, dtype=None) -> Slots:
-    """B empty slots (their physics is the settled start, stepping harmlessly)."""
+def empty(sim: Simulator, params, slots: int, dtype=None, perturbed: bool = False) -> Slots:
+    """B empty slots (their physics is the settled start, stepping harmlessly). ``perturbed``: the
+    slots will hold perturbed robots (domain randomisation), so they carry a nominal perturbation."""
     dtype = dtype or sim.physics0.qpos.dtype
-    jumps = jax.vmap(sim.reset, in_axes=(None, 0, 0))(
-        params, jnp.zeros((slots, 3), dtype), jnp.zeros((slots, 5), dtype))
+    nominal = perturbation.Perturbation.nominal(dtype) if perturbed else None
+    jumps = jax.vmap(sim.reset, in_axes=(None, 0, 0, None))(
+        params, jnp.zeros((slots, 3), dtype), jnp.zeros((slots, 5), dtype), nominal)
     jumps = jumps._replace(ep=jumps.ep._replace(done=jnp.ones(slots, bool)))
     return Slots(jumps, jnp.full(slots, EMPTY, jnp.int32))
 

@@ -49,7 +49,7 @@ class JumpState(NamedTuple):
     target: jax.Array
     platform: jax.Array  # where the platform appears at apex
     ep: episode.EpisodeState
-    perturbation: perturbation_mod.Perturbation  # the simulated robot's deviation from the model
+    perturbation: object  # Perturbation: the simulated robot's deviation from the model, or None (nominal)
     torque_queue: jax.Array  # (MAX_DELAY, 3) the torques set in the last steps (actuation delay)
 
     @property
@@ -111,8 +111,7 @@ class Simulator:
             physics = self.physics0
             target, action = jnp.asarray(target, self.dtype), jnp.asarray(action, self.dtype)
             plan, target, ep = episode.start(jnp, self.robot, action, target, physics.qpos, physics.qvel)
-            pert = (perturbation_mod.Perturbation.nominal(self.dtype) if perturbation is None
-                    else perturbation.cast(self.dtype))
+            pert = None if perturbation is None else perturbation.cast(self.dtype)
             return JumpState(physics, plan, target, episode.platform_position(jnp, self.robot, target), ep,
                              pert, self._queue0)
 
@@ -124,10 +123,12 @@ class Simulator:
         """One 1 ms control and physics step; an ended jump keeps stepping with its record frozen."""
         with self._precision():
             params, p, pert = self._params(params), state.physics, state.perturbation
+            actuator = None if pert is None else perturbation_mod.actuator(params, pert)
             ep, tau, apex_now = episode.control(jnp, self.robot, params, state.plan, state.target, state.ep,
-                                                p.qpos, p.qvel, contact_force(p),
-                                                actuator=perturbation_mod.actuator(params, pert))
-            tau, queue = perturbation_mod.delayed_torque(jnp, state.torque_queue, tau.astype(p.qpos.dtype), pert.delay)
+                                                p.qpos, p.qvel, contact_force(p), actuator=actuator)
+            tau, queue = tau.astype(p.qpos.dtype), state.torque_queue
+            if pert is not None:  # a static choice: nominal jumps trace exactly the unperturbed program
+                tau, queue = perturbation_mod.delayed_torque(jnp, queue, tau, pert.delay)
             mocap = jnp.where(apex_now, state.platform[None, :], p.mocap_pos)
             return state._replace(physics=self.advance(p, tau, mocap, pert), ep=ep, torque_queue=queue)
 
@@ -158,9 +159,7 @@ class Simulator:
             return self._rollout(params, targets, actions, perturbation)
 
     def _rollout(self, params, targets, actions, perturbation=None) -> Rollout:
-        if perturbation is None:
-            perturbation = perturbation_mod.Perturbation.nominal(self.dtype)
-        batched = jnp.ndim(perturbation.kp) == 1
+        batched = perturbation is not None and jnp.ndim(perturbation.kp) == 1
         if batched and perturbation.kp.shape[0] != targets.shape[0]:
             raise ValueError(f"a batch of {perturbation.kp.shape[0]} perturbations for {targets.shape[0]} jumps")
         state = jax.vmap(self.reset, in_axes=(None, 0, 0, 0 if batched else None))(params, targets, actions, perturbation)
