@@ -83,19 +83,19 @@ def main(argv=None):
     if args.algo and args.method != "e2e" and not args.resume:
         print("error: --algo needs --method e2e", file=sys.stderr)
         return 2
-    if args.method == "e2e" or (args.resume and _saved_method(args.resume) == "e2e"):
-        from jumpjax.e2e.run import main as e2e_main
-
-        return e2e_main(args)
     if args.deterministic or (args.resume and _saved_deterministic(args.resume)):
         from jumpjax.runs import determinism
 
-        try:  # before JAX starts its backend: XLA reads XLA_FLAGS only then
+        try:  # before JAX starts its backend (GRL and E2E alike): XLA reads XLA_FLAGS only then
             determinism.enable()
         except RuntimeError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
         print(f"deterministic GPU ops: {determinism.FLAG}")
+    if args.method == "e2e" or (args.resume and _saved_method(args.resume) == "e2e"):
+        from jumpjax.e2e.run import main as e2e_main
+
+        return e2e_main(args)
     import jax
 
     if not (_saved_float32(args.resume) if args.resume else args.float32):

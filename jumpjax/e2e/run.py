@@ -28,46 +28,25 @@ from jumpjax.e2e import td3 as e2e_td3
 from jumpjax.e2e.env import JumpEnv
 from jumpjax.grl import run_logs
 from jumpjax.runs import checkpoint
-from jumpjax.runs.run_dir import Agent
+from jumpjax.runs.run_dir import RunFiles
 from jumpjax.task.targets import load_targets
 
 STEP_KEY = "env_steps"
 
 
-class E2ERunDir:
+class E2ERunDir(RunFiles):
     """The files of one E2E run (GRL's layout; checkpoint steps are env steps)."""
 
     def __init__(self, path: str):
-        config_path = os.path.join(path, "config.json")
-        if not os.path.exists(config_path):
-            raise FileNotFoundError(f"{path} has no config.json: not a jumpjax run directory")
-        try:
-            with open(config_path) as f:
-                data = json.load(f)
-            self.cfg = e2e_config.from_dict(data)
-            self.agents = [Agent(int(a["seed"]), dict(a.get("overrides", {}))) for a in data["agents"]]
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
-            raise ValueError(f"{config_path} is not a valid E2E run configuration: {err}") from err
-        if not self.agents:
-            raise ValueError(f"{config_path} lists no agents")
-        self.path, self.environment = path, data.get("environment", {})
+        super().__init__(path, e2e_config.from_dict, "E2E run configuration")
 
     @staticmethod
     def create(path: str, cfg: e2e_config.E2EConfig, seeds: list[int], environment: dict) -> "E2ERunDir":
-        if os.path.exists(os.path.join(path, "config.json")):
-            raise FileExistsError(f"{path} already holds a run; use --resume {path} or another --run-dir")
         if not seeds:
             raise ValueError("a run needs at least one seed")
-        os.makedirs(path, exist_ok=True)
-        with open(os.path.join(path, "config.json"), "w") as f:
-            f.write(e2e_config.dumps(cfg, agents=[dict(seed=s, overrides={}) for s in seeds], environment=environment))
+        agents = [dict(seed=s, overrides={}) for s in seeds]
+        RunFiles.write_config(path, e2e_config.dumps(cfg, agents=agents, environment=environment))
         return E2ERunDir(path)
-
-    def agent_dir(self, agent: int) -> str:
-        return os.path.join(self.path, f"agent_{agent:03d}")
-
-    def checkpoint_dir(self, agent: int) -> str:
-        return os.path.join(self.agent_dir(agent), "checkpoints")
 
     def checkpoint_steps(self, agent: int = 0) -> list[int]:
         return checkpoint.steps(self.checkpoint_dir(agent))
@@ -348,14 +327,7 @@ def main(args) -> int:
 
     from jumpjax.runs import xla_cache
 
-    if getattr(args, "deterministic", False):
-        from jumpjax.runs import determinism
-
-        try:  # XLA's deterministic GPU ops, before the backend starts (not recorded in an E2E config)
-            determinism.enable()
-        except RuntimeError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
+    # train.py has already set XLA's deterministic GPU ops for --deterministic (not recorded in an E2E config)
     cache = xla_cache.enable(args.cache_dir)
     print(f"XLA compilation cache: {cache or 'off'}")
 

@@ -24,10 +24,11 @@ class Agent:
     overrides: dict
 
 
-class RunDir:
-    """The files of one run; every reader of a run goes through here."""
+class RunFiles:
+    """What every kind of run directory shares (GRL's ``RunDir``, E2E's ``E2ERunDir``):
+    ``config.json`` with its agents and environment, and one folder per agent."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, parse, what: str):
         config_path = os.path.join(path, "config.json")
         if not os.path.exists(config_path):
             raise FileNotFoundError(f"{path} has no config.json: not a jumpjax run directory")
@@ -35,34 +36,46 @@ class RunDir:
             with open(config_path) as f:
                 data = json.load(f)
             agents = [Agent(int(a["seed"]), dict(a["overrides"])) for a in data["agents"]]
-            cfg = from_dict(data)
+            cfg = parse(data)
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
-            raise ValueError(f"{config_path} is not a valid run configuration: {err}") from err
+            raise ValueError(f"{config_path} is not a valid {what}: {err}") from err
         if not agents:
             raise ValueError(f"{config_path} lists no agents")
         self.path, self.cfg, self.agents = path, cfg, agents
         self.environment = data.get("environment", {})
 
     @staticmethod
-    def create(path: str, cfg: RunConfig, agents: list[Agent], environment: dict) -> "RunDir":
+    def write_config(path: str, text: str) -> None:
+        """Writes a new run's config.json; refuses a directory that already holds a run."""
         if os.path.exists(os.path.join(path, "config.json")):
             raise FileExistsError(f"{path} already holds a run; use --resume {path} or another --run-dir")
-        if not agents:
-            raise ValueError("a run needs at least one agent")
         os.makedirs(path, exist_ok=True)
         with open(os.path.join(path, "config.json"), "w") as f:
-            f.write(dumps(cfg, agents=[dataclasses.asdict(a) for a in agents], environment=environment))
-        return RunDir(path)
-
-    def agent_config(self, agent: int) -> RunConfig:
-        """The run configuration with agent ``agent``'s sweep values applied."""
-        return apply_overrides(self.cfg, self.agents[self._check(agent)].overrides)
+            f.write(text)
 
     def agent_dir(self, agent: int) -> str:
         return os.path.join(self.path, f"agent_{agent:03d}")
 
     def checkpoint_dir(self, agent: int) -> str:
         return os.path.join(self.agent_dir(agent), "checkpoints")
+
+
+class RunDir(RunFiles):
+    """The files of one GRL run; every reader of a run goes through here."""
+
+    def __init__(self, path: str):
+        super().__init__(path, from_dict, "run configuration")
+
+    @staticmethod
+    def create(path: str, cfg: RunConfig, agents: list[Agent], environment: dict) -> "RunDir":
+        if not agents:
+            raise ValueError("a run needs at least one agent")
+        RunFiles.write_config(path, dumps(cfg, agents=[dataclasses.asdict(a) for a in agents], environment=environment))
+        return RunDir(path)
+
+    def agent_config(self, agent: int) -> RunConfig:
+        """The run configuration with agent ``agent``'s sweep values applied."""
+        return apply_overrides(self.cfg, self.agents[self._check(agent)].overrides)
 
     def checkpoint_steps(self) -> list[int]:
         """Episode counts saved for every agent, ascending."""
