@@ -86,13 +86,13 @@ def run_robustness(args, run, steps, agents, targets, eval_cfg, out):
 
     conds = robustness.conditions((robustness.STANDARD_SWEEP if args.robustness else ()) + tuple(args.perturb))
     engines = ("mjx", "mujoco") if args.engine == "both" else (args.engine,)
+    policies = [Policy.load(run, steps[-1], agent) for agent in agents]
+    policies = [dataclasses.replace(p, cfg=dataclasses.replace(p.cfg, sim=eval_cfg.sim)) for p in policies]
     raw, tables = {}, {}
     for engine in engines:
         subset = targets if engine == "mjx" else targets[::args.c_every]
         runs = []
-        for agent in agents:
-            policy = Policy.load(run, steps[-1], agent)
-            policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
+        for agent, policy in zip(agents, policies):
             result = robustness.evaluate_conditions(policy, subset, conds, engine, workers=args.workers)
             print(f"{engine}, agent {agent}: {len(conds)} conditions x {len(subset)} targets in {result['seconds']:.1f} s")
             runs.append(result)

@@ -38,6 +38,12 @@ def test_every_name_has_an_off_nominal_case_and_an_identity():
     assert set(OFF_NOMINAL) == set(P.NAMES) == set(IDENTITY)
 
 
+def test_absolute_torque_limits_are_relative_to_the_reference_limit():
+    # tau_max=V is stored as V / NOMINAL_TAU_MAX: that must be SimParams' default limit
+    assert P.NOMINAL_TAU_MAX == float(SimParams().tau_max)
+    np.testing.assert_allclose(P.make({"tau_max": 6.0}, CFG).tau_max, 6.0 / float(SimParams().tau_max))
+
+
 def test_identity_perturbation_reproduces_the_nominal_jump_exactly():
     pert = P.make(IDENTITY, CFG)
     nominal = {k: np.array(v) for k, v in P.Perturbation.nominal(np.float64, np).__dict__.items()}
