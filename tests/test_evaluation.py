@@ -26,8 +26,8 @@ TARGETS = "random:6:0"  # one small batch shape, compiled once for every MJX eva
 def run(tmp_path_factory):
     """A tiny run with checkpoints at 48 and 96 episodes."""
     run_dir = str(tmp_path_factory.mktemp("eval") / "run")
-    experiment = Experiment.create(make_config("tiny", ["train.episodes=96"]), run_dir, [0], [{}])
-    experiment.train(progress=False)
+    experiment = Experiment.create(make_config("tiny"), run_dir, [0], [{}])
+    experiment.train(progress=False, stop_after=96)  # the tiny preset's program (shared with other tests)
     return experiment
 
 

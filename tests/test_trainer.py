@@ -73,24 +73,23 @@ def test_one_update_per_episode_after_the_warm_up(harvested, expected):
 
 def test_pool_chunk_stops_at_exact_counts_and_holds_the_warm_up(tmp_path):
     """A chunk ends at exactly its episode count; no learned episode starts before the whole
-    warm-up has been harvested; the buffer holds each harvested episode once."""
-    cfg = make_config("tiny", ["train.random_episodes=30", "train.batch_jumps=16", "train.pool_steps=7"])
-    from jumpjax.jump.simulator import Simulator
-
-    sim = Simulator(cfg.sim)
-    hp = trainer.make_hparams(cfg)
-    state = trainer.init_agent(sim, 0, cfg)
-    chunk = jax.jit(lambda s, end: trainer.train_chunk(sim, cfg, s, hp, end))
-    state, sums = chunk(state, 30)
-    assert int(state.episodes) == 30 and int(sums["harvested"]) == 30
-    assert int(state.started) == 30  # 16 slots, but episode 30 waits for the warm-up to end
-    assert int(state.buffer.size) == 30 and int(sums["updates"]) == 0
-    state, sums = chunk(state, 37)
-    assert int(state.episodes) == 37 and int(state.buffer.size) == 37 and int(sums["updates"]) == 7
-    assert int(state.started) >= 37
-    rewards = np.asarray(state.buffer.data["reward"][:37])
+    warm-up has been harvested; the buffer holds each harvested episode once. (The tiny preset:
+    48 warm-up episodes, 24 slots, K = 10; the run's own compiled program.)"""
+    cfg = make_config("tiny")
+    assert (cfg.train.random_episodes, cfg.train.batch_jumps, cfg.train.pool_steps) == (48, 24, 10)
+    experiment = Experiment.create(cfg, str(tmp_path / "chunks"), [0], sweep_grid([]))
+    state = experiment.initial_state()
+    chunk, _ = experiment._programs(state)
+    state, sums = chunk(state, experiment.hparams, np.int32(48))
+    assert int(state.episodes[0]) == 48 and int(sums["harvested"][0]) == 48
+    assert int(state.started[0]) == 48  # 24 slots, but episode 48 waits for the warm-up to end
+    assert int(state.buffer.size[0]) == 48 and int(sums["updates"][0]) == 0
+    state, sums = chunk(state, experiment.hparams, np.int32(55))
+    assert int(state.episodes[0]) == 55 and int(state.buffer.size[0]) == 55 and int(sums["updates"][0]) == 7
+    assert int(state.started[0]) >= 55
+    rewards = np.asarray(state.buffer.data["reward"][0, :55])
     assert np.all(np.isfinite(rewards)) and np.all(rewards >= 0)
-    assert int(sums["useful_steps"]) <= int(sums["computed_steps"])
+    assert int(sums["useful_steps"][0]) <= int(sums["computed_steps"][0])
 
 
 def _run(tmp_path, name, preset="tiny", overrides=(), seeds=(0,), sweep=(), stop_after=None, resume=False):
@@ -142,6 +141,19 @@ def test_resume_is_bit_identical(tmp_path, full_run):
         np.testing.assert_array_equal(a, b)
     rows = open(os.path.join(resumed.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["48", "96", "144"]
+
+
+def test_one_compiled_program_per_configuration_and_process(tmp_path):
+    """Experiments share compiled programs only where nothing they depend on differs: other traced
+    sweep values share them; another network width, other eval targets or more agents do not."""
+    def key(name, overrides=(), sweep=("td3.lr=1e-4,1e-3",)):
+        e = Experiment.create(make_config("tiny", list(overrides)), str(tmp_path / name), [0], sweep_grid(list(sweep)))
+        return e._program_key(e.initial_state())
+    base = key("a")
+    assert key("b", sweep=("td3.lr=3e-4,1e-2",)) == base
+    assert key("c", ["td3.hidden=32"]) != base
+    assert key("d", ["train.eval_targets=random:24:1"]) != base
+    assert key("e", sweep=("td3.lr=1e-4,1e-3,1e-2",)) != base
 
 
 def test_corrupt_and_incompatible_checkpoints_get_clear_errors(tmp_path):

@@ -16,9 +16,11 @@ from test_trainer import ROOT, _run
 
 
 def test_sweep_equals_separate_runs(tmp_path):
-    swept, _ = _run(tmp_path, "sweep", overrides=["train.episodes=96"], sweep=["td3.lr=1e-4,1e-3"])
+    # the tiny preset throughout (stopped at 96 episodes), so that the two-agent program is the one
+    # the sharded test's unsharded run uses, and the single run's is test_trainer's
+    swept, _ = _run(tmp_path, "sweep", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)
     for i, lr in [(1, "1e-3")]:  # the second member (the first shares every default, so it says less)
-        single, _ = _run(tmp_path, f"single{i}", overrides=["train.episodes=96", f"td3.lr={lr}"])
+        single, _ = _run(tmp_path, f"single{i}", overrides=[f"td3.lr={lr}"], stop_after=96)
         # a jump whose foot hops amplifies the round-off between the vmapped and the single
         # compilation (seen: 2 of 144 jumps, <= 3 mm): nearly every learned and stored number must
         # agree, and the episode schedule exactly; the jumps still in flight are not compared
@@ -35,10 +37,10 @@ def test_sweep_equals_separate_runs(tmp_path):
 
 def test_sharded_seeds_equal_the_single_device_run(tmp_path):
     """Two agents on two forced host devices give the per-agent results of the unsharded run."""
-    _run(tmp_path, "unsharded", overrides=["train.episodes=96"], seeds=(0, 1))
+    _run(tmp_path, "unsharded", seeds=(0, 1))
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", PYTHONPATH=ROOT)
     out = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--seeds", "2",
-                          "--set", "train.episodes=96", "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
+                          "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
                          env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.load(open(tmp_path / "sharded" / "config.json"))["environment"]["device_count"] == 2

@@ -8,6 +8,7 @@ logs (CSV, TensorBoard, a progress bar) and saves per-agent checkpoints.
 
 from __future__ import annotations
 
+import collections
 import json
 import os
 import platform
@@ -22,7 +23,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jumpjax import __version__
 from jumpjax.grl import run_logs, trainer
 from jumpjax.runs import checkpoint, determinism
-from jumpjax.runs.run_config import RunConfig, apply_overrides
+from jumpjax.runs.run_config import RunConfig, apply_overrides, to_dict
 from jumpjax.runs.run_dir import Agent, RunDir
 from jumpjax.jump.simulator import Simulator
 from jumpjax.task.targets import load_targets
@@ -40,6 +41,13 @@ def _check_deterministic(cfg: RunConfig):
     if cfg.train.deterministic and not determinism.enabled():
         raise ValueError(f"train.deterministic is set but XLA_FLAGS lacks {determinism.FLAG}: use train.py "
                          "--deterministic (or set the flag before JAX starts)")
+
+
+# The compiled (chunk, evaluate) programs of this process, by everything they depend on. A second
+# Experiment of the same configuration (a resumed run, a rerun in a notebook, the tests) reuses
+# them instead of tracing and compiling again; the persistent XLA cache serves later processes.
+_PROGRAMS: "collections.OrderedDict[tuple, tuple]" = collections.OrderedDict()
+_PROGRAMS_KEPT = 4
 
 
 def _stack(trees):
@@ -61,7 +69,8 @@ class Experiment:
         self.mesh = self._mesh(len(agents))
         self._chunk = jax.jit(jax.vmap(lambda s, h, end: trainer.train_chunk(self.sim, cfg, s, h, end),
                                        in_axes=(0, 0, None)), donate_argnums=0)
-        eval_targets = load_targets(cfg.train.eval_targets)
+        self.eval_targets = load_targets(cfg.train.eval_targets)
+        eval_targets = self.eval_targets
         self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, eval_targets)["summary"]))
 
     # ---- construction -------------------------------------------------------------------
@@ -117,6 +126,28 @@ class Experiment:
         total = self.cfg.train.episodes
         return sorted({m for m in self.cfg.train.checkpoint_episodes if m <= total} | {total})
 
+    def _program_key(self, state) -> tuple:
+        """What the compiled programs depend on: the configuration, the eval targets, the shapes,
+        shardings and dtypes of their inputs, and the precision flag."""
+        def signature(tree):
+            return tuple((x.shape, str(x.dtype), str(getattr(x, "sharding", None))) for x in jax.tree.leaves(tree))
+        return (json.dumps(to_dict(self.cfg), sort_keys=True), np.asarray(self.eval_targets).tobytes(),
+                str(jax.tree.structure((state, self.hparams))), signature((state, self.hparams)),
+                bool(jax.config.jax_enable_x64), jax.default_backend())
+
+    def _programs(self, state):
+        """The compiled chunk and evaluation programs for ``state``, compiled once per process."""
+        key = self._program_key(state)
+        if key in _PROGRAMS:
+            _PROGRAMS.move_to_end(key)
+            return _PROGRAMS[key]
+        chunk = self._chunk.lower(state, self.hparams, np.int32(0)).compile()
+        evaluate = self._eval.lower(state.agent.actor_params, self.hparams).compile()
+        _PROGRAMS[key] = (chunk, evaluate)
+        while len(_PROGRAMS) > _PROGRAMS_KEPT:
+            _PROGRAMS.popitem(last=False)
+        return chunk, evaluate
+
     # ---- the loop -----------------------------------------------------------------------
     def train(self, resume: bool = False, stop_after: int | None = None, progress: bool = True,
               loggers: list | None = None) -> dict:
@@ -129,8 +160,7 @@ class Experiment:
         state = self.restore(start) if resume else self.initial_state()
         end = tc.episodes if stop_after is None else min(stop_after, tc.episodes)
         t = time.perf_counter()
-        chunk = self._chunk.lower(state, self.hparams, np.int32(0)).compile()
-        evaluate = self._eval.lower(state.agent.actor_params, self.hparams).compile()
+        chunk, evaluate = self._programs(state)
         compile_s = time.perf_counter() - t
         milestones = set(self._milestone_steps())
         bar = run_logs.ProgressLogger(end, start, progress)
