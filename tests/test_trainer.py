@@ -3,6 +3,8 @@
 import csv
 import json
 import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -145,12 +147,15 @@ def test_resume_is_bit_identical(tmp_path, full_run):
 
 def test_one_compiled_program_per_configuration_and_process(tmp_path):
     """Experiments share compiled programs only where nothing they depend on differs: other traced
-    sweep values share them; another network width, other eval targets or more agents do not."""
+    values (sweep members, a learning rate, a reward weight) share them; another network width,
+    other eval targets or more agents do not. (That sharing is correct is what the resume and the
+    sweep tests check: they run on shared programs.)"""
     def key(name, overrides=(), sweep=("td3.lr=1e-4,1e-3",)):
         e = Experiment.create(make_config("tiny", list(overrides)), str(tmp_path / name), [0], sweep_grid(list(sweep)))
         return e._program_key(e.initial_state())
     base = key("a")
     assert key("b", sweep=("td3.lr=3e-4,1e-2",)) == base
+    assert key("b2", ["td3.lr=1e-3", "sim.kp=12"]) == base
     assert key("c", ["td3.hidden=32"]) != base
     assert key("d", ["train.eval_targets=random:24:1"]) != base
     assert key("e", sweep=("td3.lr=1e-4,1e-3,1e-2",)) != base
@@ -194,3 +199,38 @@ def test_resume_keeps_the_saved_precision(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"sim": {"float64": True}}))
     assert not train_cli._saved_float32(str(tmp_path))
     assert not train_cli._saved_float32(str(tmp_path / "missing"))
+
+
+def test_sweep_equals_separate_runs(tmp_path):
+    # the tiny preset's programs (stopped at 96 episodes): the single run's is the resume test's,
+    # the two-agent one the sharded test's unsharded run
+    swept, _ = _run(tmp_path, "sweep", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)
+    for i, lr in [(1, "1e-3")]:  # the second member (the first shares every default, so it says less)
+        single, _ = _run(tmp_path, f"single{i}", overrides=[f"td3.lr={lr}"], stop_after=96)
+        # a jump whose foot hops amplifies the round-off between the vmapped and the single
+        # compilation (seen: 2 of 144 jumps, <= 3 mm): nearly every learned and stored number must
+        # agree, and the episode schedule exactly; the jumps still in flight are not compared
+        learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
+        for a, b in zip(learned(single), learned(swept)):
+            close = np.isclose(np.asarray(a[0], float), np.asarray(b[i], float), rtol=1e-5, atol=1e-6)
+            assert close.mean() >= 0.95, (close.mean(), a.shape)
+        for name in ("episodes", "started"):
+            assert int(getattr(single.state, name)[0]) == int(getattr(swept.state, name)[i])
+        np.testing.assert_array_equal(single.state.slots.index[0], swept.state.slots.index[i])
+    actor = lambda e, i: np.asarray(jax.tree.leaves(e.state.agent.actor_params)[0][i])
+    assert not np.allclose(actor(swept, 0), actor(swept, 1))
+
+
+def test_sharded_seeds_equal_the_single_device_run(tmp_path):
+    """Two agents on two forced host devices give the per-agent results of the unsharded run."""
+    _run(tmp_path, "unsharded", seeds=(0, 1))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", PYTHONPATH=ROOT)
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--seeds", "2",
+                          "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
+                         env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.load(open(tmp_path / "sharded" / "config.json"))["environment"]["device_count"] == 2
+    a = json.load(open(tmp_path / "unsharded" / "result.json"))["eval"]
+    b = json.load(open(tmp_path / "sharded" / "result.json"))["eval"]
+    for key in ("front_mean_rpe", "back_mean_rpe", "n_feasible"):
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)

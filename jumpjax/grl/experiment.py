@@ -127,11 +127,13 @@ class Experiment:
         return sorted({m for m in self.cfg.train.checkpoint_episodes if m <= total} | {total})
 
     def _program_key(self, state) -> tuple:
-        """What the compiled programs depend on: the configuration, the eval targets, the shapes,
-        shardings and dtypes of their inputs, and the precision flag."""
+        """What the compiled programs depend on: the static configuration sections (the traced ones,
+        ``td3_hparams`` and ``sim_params``, reach them as arguments, as in a sweep), the eval
+        targets, the shapes, shardings and dtypes of their inputs, and the precision flag."""
         def signature(tree):
             return tuple((x.shape, str(x.dtype), str(getattr(x, "sharding", None))) for x in jax.tree.leaves(tree))
-        return (json.dumps(to_dict(self.cfg), sort_keys=True), np.asarray(self.eval_targets).tobytes(),
+        static = {k: v for k, v in to_dict(self.cfg).items() if k in ("train", "td3", "sim")}
+        return (json.dumps(static, sort_keys=True), np.asarray(self.eval_targets).tobytes(),
                 str(jax.tree.structure((state, self.hparams))), signature((state, self.hparams)),
                 bool(jax.config.jax_enable_x64), jax.default_backend())
 
