@@ -51,19 +51,26 @@ def test_mjx_and_mujoco_c_agree(run, both):
     assert both["mjx"]["summary"]["n_targets"] == 2 and both["mjx"]["summary"]["n_front"] == 1
 
 
-def test_eval_cli_path(run, tmp_path):
+def test_eval_cli_path(run, both, tmp_path):
     assert is_e2e_run(run.path)
     targets = tmp_path / "targets.csv"
     np.savetxt(targets, TARGETS, delimiter=",", header="x,y,z", comments="")
     out = tmp_path / "eval"
     args = argparse.Namespace(run_dir=run.path, targets=str(targets), all_agents=False, agent=0, all=False, step=None,
                               engine="mujoco", accurate=False, sim=[], out=str(out), oracle=False, video=0,
-                              baseline=None)
+                              baseline=None, workers=2)
     assert evaluate.evaluate_run(args) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert [s["engine"] for s in summary] == ["mujoco"] and summary[0]["n_targets"] == 2
     rows = (out / "targets_step0_agent000_mujoco.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("target_x,target_y,target_z,rpe")
+    # two worker processes, one target each, land exactly where the one-process run did
+    header = rows[0].split(",")
+    one = both["mujoco"]["per_target"]
+    for row, rpe, c_end in zip(rows[1:], one["rpe"], one["c_end"]):
+        values = dict(zip(header, row.split(",")))
+        assert float(values["rpe"]) == pytest.approx(rpe, rel=1e-7)
+        assert [float(values[f"c_end_{a}"]) for a in "xyz"] == pytest.approx(list(c_end), rel=1e-7)
     assert "| 0 | 0 | mujoco |" in (out / "report.md").read_text()
     bad = argparse.Namespace(**{**vars(args), "step": 5})
     assert evaluate.evaluate_run(bad) == 2

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import time
 
@@ -103,10 +104,43 @@ def rollout_mujoco(cfg: E2EConfig, act, actor, targets) -> dict:
     return dict(out, ret=returns, length=lengths, ended=np.array([bool(p.done) for p in phases]))
 
 
+def policy_fn(cfg: E2EConfig):
+    """The deterministic policy ``(actor, obs) -> action`` of the run's algorithm."""
+    from jumpjax.e2e import ppo, td3  # brax's PPO is imported only where needed
+
+    return (td3 if cfg.train.algo == "td3" else ppo).policy_fn(cfg)
+
+
+def _mujoco_share(args) -> dict:
+    """One worker's targets of ``rollout_mujoco_parallel`` (the policy rebuilt from the config)."""
+    cfg, actor, targets = args
+    return rollout_mujoco(cfg, policy_fn(cfg), actor, targets)
+
+
+def rollout_mujoco_parallel(cfg: E2EConfig, actor, targets, workers: int) -> dict:
+    """``rollout_mujoco`` with the targets split over ``workers`` processes, in target order.
+    The workers query the policy on the CPU (JAX_PLATFORMS=cpu), so they never claim a GPU."""
+    targets = np.asarray(targets, dtype=np.float64)
+    chunks = [c for c in np.array_split(np.arange(len(targets)), workers) if len(c)]
+    shares = [(cfg, jax.device_get(actor), targets[c]) for c in chunks]
+    before = os.environ.get("JAX_PLATFORMS")
+    os.environ["JAX_PLATFORMS"] = "cpu"  # inherited by the spawned workers
+    try:
+        with multiprocessing.get_context("spawn").Pool(len(chunks)) as pool:
+            parts = pool.map(_mujoco_share, shares)
+    finally:
+        if before is None:
+            os.environ.pop("JAX_PLATFORMS", None)
+        else:
+            os.environ["JAX_PLATFORMS"] = before
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
 def evaluate(cfg: E2EConfig, act, actor, targets, engine: str = "mjx", env: JumpEnv | None = None,
-             compiled=None) -> dict:
+             compiled=None, workers: int = 1) -> dict:
     """Per-target outcomes and RPE, and the paper's summary (front/back means, feasible count).
-    ``compiled``: a jitted ``rollout_mjx`` to reuse across checkpoints."""
+    ``compiled``: a jitted ``rollout_mjx`` to reuse across checkpoints; ``workers``: processes for
+    MuJoCo C (each runs the run's own policy function, ``policy_fn(cfg)``, on its share)."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
     targets = check_targets(np.asarray(targets, dtype=np.float64))
@@ -115,6 +149,8 @@ def evaluate(cfg: E2EConfig, act, actor, targets, engine: str = "mjx", env: Jump
         env = env or JumpEnv(cfg)
         run = compiled or jax.jit(lambda a, t: rollout_mjx(env, act, a, t))
         record = jax.device_get(run(actor, jnp.asarray(targets, env.sim.dtype)))
+    elif workers > 1 and len(targets) > 1:
+        record = rollout_mujoco_parallel(cfg, actor, targets, workers)
     else:
         record = rollout_mujoco(cfg, act, actor, targets)
     record = {k: np.asarray(v) for k, v in record.items()}
@@ -226,7 +262,7 @@ def evaluate_run(args) -> int:
                         compiled = compiled or jax.jit(lambda a, t: rollout_mjx(env, act, a, t))
                         result = evaluate(cfg, act, actor, targets, engine, env, compiled)
                 else:
-                    result = evaluate(cfg, act, actor, targets, engine)
+                    result = evaluate(cfg, act, actor, targets, engine, workers=getattr(args, "workers", 1))
                 result.update(step=step, agent=agent)
                 write_csv(result, os.path.join(out, f"targets_step{step}_agent{agent:03d}_{engine}.csv"))
                 results.append(result)

@@ -88,9 +88,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fast": FAST_SIM,
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
-    # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK)
+    # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one grid
+    # evaluation, at the end (an accurate grid evaluation costs about a minute on 2 CPU cores,
+    # as much as 4000 episodes of training), and a rolling checkpoint every 4000 episodes
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
-              "train.eval_every": 4000, "train.checkpoint_episodes": (4000, 8000, 12_000),
+              "train.eval_every": 12_000, "train.checkpoint_episodes": (12_000,), "train.checkpoint_every": 4000,
               "sim.ik": "closed_form", **FAST_SIM},
     # CI-sized smoke run (the closed-form IK: the tests of the training machinery need no numeric IK)
     "tiny": {"sim.ik": "closed_form", "train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
