@@ -37,7 +37,7 @@ case "$stage" in
     algo=$1; run=/tmp/runs/e2e_$algo; dest=$out/e2e_$algo; mkdir -p "$dest"
     # every kept checkpoint in MJX (the learning curve against env steps), the latest also in MuJoCo C
     timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --all --engine mjx --accurate --out "$dest/eval_mjx" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_mjx.log"
-    timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --engine both --accurate --out "$dest/eval_both" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_both.log"
+    timeout "${EVAL_TIMEOUT:-300}" python3 eval.py "$run" --engine both --accurate --workers 16 --out "$dest/eval_both" --no-progress 2>&1 | grep -v Warning | tee "$dest/eval_both.log"
     ;;
   compare)
     grl=$1  # a GRL run directory trained on the same card (e.g. train.py --preset fast)
