@@ -91,7 +91,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one grid
     # evaluation, at the end (an accurate grid evaluation costs about a minute on 2 CPU cores,
     # as much as 4000 episodes of training), and a rolling checkpoint every 4000 episodes
-    "quick": {"train.episodes": 12_000, "train.batch_jumps": 500, "train.chunk_episodes": 1000,
+    # B = 125 slots: at 12k episodes 61.5 +- 2.1 of 300 held-out random targets within 10 % against
+    # 23.5 +- 0.7 at B = 500 and 19 +- 2.8 at B = 2000 (2 seeds each, BENCHMARKS.md "Pool slots"),
+    # for 13 % more CPU time: fewer jumps in flight means fresher actions
+    "quick": {"train.episodes": 12_000, "train.batch_jumps": 125, "train.chunk_episodes": 1000,
               "train.eval_every": 12_000, "train.checkpoint_episodes": (12_000,), "train.checkpoint_every": 4000,
               "sim.ik": "closed_form", **FAST_SIM},
     # CI-sized smoke run (the closed-form IK: the tests of the training machinery need no numeric IK)
