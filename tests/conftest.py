@@ -76,13 +76,3 @@ def load_bench_fddp():
     spec.loader.exec_module(module)
     return module
 
-
-# Files in which XLA compiles whole training programs run first: the two CI workers take files in
-# collection order (pytest-xdist's loadfile), so a long file left for the end would run alone.
-LONG_FILES_FIRST = ("test_trainer.py", "test_trainer_runs.py", "test_e2e.py", "test_fidelity.py",
-                    "test_evaluation.py", "test_reference.py", "test_oracle.py", "test_pool.py", "test_simulator.py")
-
-
-def pytest_collection_modifyitems(items):
-    rank = {name: i for i, name in enumerate(LONG_FILES_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order within a file kept

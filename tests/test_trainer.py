@@ -17,6 +17,7 @@ from jumpjax.grl import run_logs, trainer
 from jumpjax.jump import reward
 from jumpjax.runs import checkpoint
 from jumpjax.grl.experiment import Experiment
+from jumpjax.grl.observation import Observation
 from jumpjax.runs.run_config import make_config, sweep_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -234,3 +235,23 @@ def test_sharded_seeds_equal_the_single_device_run(tmp_path):
     b = json.load(open(tmp_path / "sharded" / "result.json"))["eval"]
     for key in ("front_mean_rpe", "back_mean_rpe", "n_feasible"):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)
+
+
+def test_short_run_learns_over_the_random_policy(tmp_path):
+    """A real learning signal at CI size: after 1,500 episodes the deterministic policy earns
+    more than twice the reward of uniform random actions on held-out training-cylinder targets."""
+    experiment, _ = _run(tmp_path, "learn", preset="quick", overrides=[
+        "train.episodes=1500", "train.batch_jumps=250", "train.chunk_episodes=500", "train.eval_every=1500",
+        "train.random_episodes=500", "td3.hidden=64", "td3.lr=1e-3", "train.checkpoint_episodes=1500",
+        "train.eval_targets=random:24:1"])
+    cfg, sim = experiment.cfg, experiment.sim
+    targets = trainer.sample_training_targets(jax.random.PRNGKey(123), 120)
+    hp = jax.tree.map(lambda x: x[0], experiment.hparams)
+    actor = jax.tree.map(lambda x: x[0], experiment.state.agent.actor_params)
+    learned_actions = trainer.greedy_actions(Observation.of(cfg), cfg.td3, actor, targets)
+    random_actions = td3.random_action(jax.random.PRNGKey(7), (120, 5))
+    # both policies' jumps in one batch (one compiled rollout)
+    reward = np.asarray(jax.jit(sim.rollout)(hp.sim, jnp.concatenate([targets, targets]),
+                                             jnp.concatenate([learned_actions, random_actions])).records.reward)
+    # the reward is the objective; RPE needs more episodes (after 1,500 many targets still abort)
+    assert np.mean(reward[:120]) > 2 * np.mean(reward[120:])
