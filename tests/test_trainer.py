@@ -74,6 +74,23 @@ def test_one_update_per_episode_after_the_warm_up(harvested, expected):
     assert int(trainer.updates_due(jnp.int32(harvested), cfg)) == expected
 
 
+def test_quick_preset_keeps_125_slots_and_evaluates_the_grid_once_at_the_end():
+    """The quick preset's pool size (chosen on held-out targets, BENCHMARKS.md "Pool slots") and its
+    one grid evaluation at 12k, with rolling checkpoints at 4k and 8k that are not kept."""
+    cfg = make_config("quick")
+    tc = cfg.train
+    assert (tc.batch_jumps, tc.episodes, tc.eval_targets) == (125, 12_000, "grid")
+    bounds, previous, evals, saves = tc.boundaries(), 0, [], []
+    milestones = {m for m in tc.checkpoint_episodes if m <= tc.episodes} | {tc.episodes}
+    for b in bounds:
+        if run_logs.due(previous, b, tc.eval_every, milestones, tc.episodes):
+            evals.append(b)
+        if run_logs.due(previous, b, tc.checkpoint_every, milestones, tc.episodes):
+            saves.append(b)
+        previous = b
+    assert evals == [12_000] and saves == [4000, 8000, 12_000] and milestones == {12_000}
+
+
 def test_pool_chunk_stops_at_exact_counts_and_holds_the_warm_up(tmp_path):
     """A chunk ends at exactly its episode count; no learned episode starts before the whole
     warm-up has been harvested; the buffer holds each harvested episode once. (The tiny preset:

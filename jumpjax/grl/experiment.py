@@ -70,8 +70,7 @@ class Experiment:
         self._chunk = jax.jit(jax.vmap(lambda s, h, end: trainer.train_chunk(self.sim, cfg, s, h, end),
                                        in_axes=(0, 0, None)), donate_argnums=0)
         self.eval_targets = load_targets(cfg.train.eval_targets)
-        eval_targets = self.eval_targets
-        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, eval_targets)["summary"]))
+        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, self.eval_targets)["summary"]))
 
     # ---- construction -------------------------------------------------------------------
     @staticmethod

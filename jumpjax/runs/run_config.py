@@ -88,12 +88,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fast": FAST_SIM,
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
-    # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one grid
-    # evaluation, at the end (an accurate grid evaluation costs about a minute on 2 CPU cores,
-    # as much as 4000 episodes of training), and a rolling checkpoint every 4000 episodes
+    # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
+    # accurate grid evaluation, at the end (21 s of the 406 s run on 2 CPU cores), and a rolling
+    # checkpoint every 4000 episodes.
     # B = 125 slots: at 12k episodes 61.5 +- 2.1 of 300 held-out random targets within 10 % against
     # 23.5 +- 0.7 at B = 500 and 19 +- 2.8 at B = 2000 (2 seeds each, BENCHMARKS.md "Pool slots"),
-    # for 13 % more CPU time: fewer jumps in flight means fresher actions
+    # for 13 % more CPU time with 2 agents: fewer jumps in flight means fresher actions
     "quick": {"train.episodes": 12_000, "train.batch_jumps": 125, "train.chunk_episodes": 1000,
               "train.eval_every": 12_000, "train.checkpoint_episodes": (12_000,), "train.checkpoint_every": 4000,
               "sim.ik": "closed_form", **FAST_SIM},
