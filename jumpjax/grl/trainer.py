@@ -239,4 +239,5 @@ def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hp: Hparams, targets=
     actions = greedy_actions(Observation.of(cfg), cfg.td3, actor_params, targets)
     records = sim.rollout(hp.sim, targets, actions).records
     rpe = metrics.rpe(records.c_end, targets, c0)
-    return dict(actions=actions, records=records, rpe=rpe, summary=metrics.summarize(rpe, targets))
+    summary = dict(metrics.summarize(rpe, targets), mean_reward=jnp.mean(records.reward))
+    return dict(actions=actions, records=records, rpe=rpe, summary=summary)
