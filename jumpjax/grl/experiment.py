@@ -9,6 +9,7 @@ logs (CSV, TensorBoard, a progress bar) and saves per-agent checkpoints.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import json
 import os
 import platform
@@ -48,6 +49,27 @@ def _check_deterministic(cfg: RunConfig):
 # them instead of tracing and compiling again; the persistent XLA cache serves later processes.
 _PROGRAMS: "collections.OrderedDict[tuple, tuple]" = collections.OrderedDict()
 _PROGRAMS_KEPT = 4
+
+
+class _Compiling:
+    """A compiled program that may still be compiling: the first call waits for it."""
+
+    def __init__(self, compile_fn):
+        def timed():
+            t = time.perf_counter()
+            program = compile_fn()
+            return program, time.perf_counter() - t
+        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-compile")
+        self._future = pool.submit(timed)
+        pool.shutdown(wait=False)
+
+    @property
+    def compile_s(self) -> float:
+        """Seconds the compile took (waits for it)."""
+        return self._future.result()[1]
+
+    def __call__(self, *args):
+        return self._future.result()[0](*args)
 
 
 def _stack(trees):
@@ -137,13 +159,22 @@ class Experiment:
                 bool(jax.config.jax_enable_x64), jax.default_backend())
 
     def _programs(self, state):
-        """The compiled chunk and evaluation programs for ``state``, compiled once per process."""
+        """The compiled chunk and evaluation programs for ``state``, compiled once per process.
+
+        The chunk is compiled here; the evaluation is traced and compiled in a background thread
+        while the first chunks train, and awaited at the first evaluation."""
         key = self._program_key(state)
+        self._compiled_here = key not in _PROGRAMS
         if key in _PROGRAMS:
             _PROGRAMS.move_to_end(key)
             return _PROGRAMS[key]
         chunk = self._chunk.lower(state, self.hparams, np.int32(0)).compile()
-        evaluate = self._eval.lower(state.agent.actor_params, self.hparams).compile()
+        # shapes only (the chunk donates the state's buffers); a sharded input keeps its sharding
+        def abstract(x):
+            sharding = getattr(x, "sharding", None)
+            return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if isinstance(sharding, NamedSharding) else None)
+        params = jax.tree.map(abstract, (state.agent.actor_params, self.hparams))
+        evaluate = _Compiling(lambda: self._eval.lower(*params).compile())
         _PROGRAMS[key] = (chunk, evaluate)
         while len(_PROGRAMS) > _PROGRAMS_KEPT:
             _PROGRAMS.popitem(last=False)
@@ -195,7 +226,7 @@ class Experiment:
             for log in loggers:
                 log.close()
             bar.close()
-        result = dict(episodes=episodes, compile_s=compile_s, train_s=train_s,
+        result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0, train_s=train_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:
