@@ -98,10 +98,10 @@ def find_cells(names: str | list[str] | None) -> list[Cell]:
 
 def is_traced(key: str) -> bool:
     """Whether an override names a traced field (vmappable) rather than a static one."""
-    from jumpjax.runs.run_config import _resolve, _split_override
+    from jumpjax.runs.run_config import TRACED, _resolve, _split_override
 
     section, name, _ = _split_override(f"{key}=x")
-    return all(attr in ("td3_hparams", "sim_params") for attr, _, _ in _resolve(section, name))
+    return all(attr in TRACED for attr, _, _ in _resolve(section, name))
 
 
 def split(cell: Cell) -> tuple[dict, dict]:

@@ -10,7 +10,7 @@ import pytest
 
 from jumpjax.agents import td3
 from jumpjax.grl import trainer
-from jumpjax.runs.run_config import make_config
+from jumpjax.runs.run_config import from_dict, make_config, to_dict
 
 OBS_DIM, ACT_DIM, HIDDEN, BATCH = 6, 5, 4, 16
 PLAIN = td3.TD3Config(hidden=HIDDEN)
@@ -262,19 +262,29 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
     from jumpjax.task import targets as target_sets
 
     base = make_config("tiny")
-    assert (base.train.target_r_max, base.train.target_z_range) == (target_sets.TRAINING_R_MAX,
-                                                                    target_sets.TRAINING_Z_RANGE)
+    assert (base.train_params.target_r_max, base.train_params.target_z_range) == (target_sets.TRAINING_R_MAX,
+                                                                                  target_sets.TRAINING_Z_RANGE)
     key, index = jax.random.PRNGKey(3), jnp.arange(600)
     default = np.asarray(trainer.targets_of(index, key, base))
     draw = lambda j: target_sets.sample_training_targets(jax.random.fold_in(key, j // 6), 1)[0]
     np.testing.assert_array_equal(default, np.asarray(jax.vmap(draw)(index)))  # today's stream, bit for bit
-    wide = np.asarray(trainer.targets_of(index, key, make_config(
-        "tiny", ["train.target_r_max=0.78", "train.target_z_range=0.25,0.6"])))
+    # the training loop's traced cylinder (float64 under x64) draws the same stream bit for bit
+    traced = jax.jit(lambda i, tp: trainer.targets_of(i, key, base, tp))(index, trainer.make_hparams(base).train)
+    np.testing.assert_array_equal(np.asarray(traced), default)
+    wide_cfg = make_config("tiny", ["train.target_r_max=0.78", "train.target_z_range=0.25,0.6"])
+    wide = np.asarray(trainer.targets_of(index, key, wide_cfg))
+    # traced: one compiled program serves both cylinders
+    np.testing.assert_array_equal(np.asarray(
+        jax.jit(lambda i, tp: trainer.targets_of(i, key, base, tp))(index, trainer.make_hparams(wide_cfg).train)), wide)
     # the same uniform draws: the angle is kept, r scales by 0.78 / 0.65, z - 0.25 by 0.35 / 0.25
     np.testing.assert_allclose(np.arctan2(wide[:, 1], wide[:, 0]), np.arctan2(default[:, 1], default[:, 0]), atol=1e-9)
     np.testing.assert_allclose(np.hypot(wide[:, 0], wide[:, 1]), np.hypot(default[:, 0], default[:, 1]) * 0.78 / 0.65,
                                rtol=1e-6)
     np.testing.assert_allclose(wide[:, 2] - 0.25, (default[:, 2] - 0.25) * 0.35 / 0.25, rtol=1e-6, atol=1e-9)
+    # a run recorded when the cylinder was a static train field loads into train_params
+    old = to_dict(wide_cfg)
+    old["train"].update(old.pop("train_params"))
+    assert from_dict(old) == wide_cfg
     with pytest.raises(ValueError, match="target_z_range two heights"):
         make_config("tiny", ["train.target_z_range=0.5,0.25"])
     with pytest.raises(ValueError, match="target_r_max must be > 0"):

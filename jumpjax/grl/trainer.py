@@ -21,7 +21,7 @@ from jumpjax.agents import replay, td3
 from jumpjax.task import metrics
 from jumpjax.jump import perturbation, pool, reward
 from jumpjax.jump.config import SimParams
-from jumpjax.runs.run_config import RunConfig
+from jumpjax.runs.run_config import RunConfig, TrainParams
 from jumpjax.jump.simulator import Simulator
 from jumpjax.grl.observation import ACT_DIM, OBS_DIM, Observation, greedy_actions
 from jumpjax.task.targets import sample_training_targets, test_grid
@@ -34,6 +34,7 @@ class Hparams:
 
     td3: td3.TD3Hparams
     sim: SimParams
+    train: TrainParams  # the training targets' cylinder, in JAX's default float (the stream is float64 under x64)
 
 
 @struct.dataclass
@@ -58,7 +59,9 @@ def make_hparams(cfg: RunConfig) -> Hparams:
         if not (np.isfinite(value) and value >= 0):
             raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
     as_array = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float32), tree)
-    return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast())
+    tp, real = cfg.train_params, lambda x: jnp.asarray(x, dtype=jnp.result_type(float))
+    train = TrainParams(target_r_max=real(tp.target_r_max), target_z_range=tuple(real(z) for z in tp.target_z_range))
+    return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast(), train=train)
 
 
 def _example_transition(cfg: RunConfig):
@@ -86,12 +89,13 @@ def init_agent(sim: Simulator, seed: int, cfg: RunConfig) -> AgentState:
     )
 
 
-def targets_of(index, target_key, cfg: RunConfig):
+def targets_of(index, target_key, cfg: RunConfig, params: TrainParams | None = None):
     """Targets of episodes ``index`` (any shape): episode j uses target j // target_repeat of the
-    run's target stream (the cylinder ``train.target_r_max``, ``train.target_z_range``)."""
-    tc = cfg.train
-    draw = lambda j: sample_training_targets(jax.random.fold_in(target_key, j // tc.target_repeat), 1,
-                                             tc.target_r_max, tc.target_z_range)[0]
+    run's target stream, in the cylinder ``train.target_r_max``, ``train.target_z_range`` (traced:
+    ``params``, default ``cfg.train_params``)."""
+    tp = cfg.train_params if params is None else params
+    draw = lambda j: sample_training_targets(jax.random.fold_in(target_key, j // cfg.train.target_repeat), 1,
+                                             tp.target_r_max, tp.target_z_range)[0]
     return jax.vmap(draw)(index.reshape(-1)).reshape(index.shape + (3,))
 
 
@@ -151,7 +155,7 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
     free, rank = pool.free_ranks(state.slots)
     index = state.started + rank
     start = free & ((index < tc.random_episodes) | (state.episodes >= tc.random_episodes))
-    targets = targets_of(index, state.target_key, cfg).astype(c0.dtype)
+    targets = targets_of(index, state.target_key, cfg, hp.train).astype(c0.dtype)
     observe = Observation.of(cfg)
     obs = observe(c0, targets)
     actions = choose_actions(act_key, state.agent.actor_params, index, cfg, hp, obs).astype(jnp.float32)

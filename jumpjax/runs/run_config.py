@@ -1,7 +1,7 @@
 """A training run's configuration: static sections, traced sections, presets, CLI overrides, JSON.
 
 Sections and their classes (static first, traced second):
-  ``train``: ``TrainConfig``
+  ``train``: ``TrainConfig`` (sizes, schedule) and ``TrainParams`` (the training targets' cylinder)
   ``td3``:   ``TD3Config`` (sizes, critic mode) and ``TD3Hparams`` (learning rates, noise, tau)
   ``sim``:   ``SimConfig`` (platform, modes, solver) and ``SimParams`` (gains, reward weights)
 Overrides are ``section.field=value`` (``td3.lr`` sets both learning rates). Only traced fields
@@ -14,6 +14,8 @@ import dataclasses
 import itertools
 import json
 from typing import Any
+
+from flax import struct
 
 from jumpjax.jump.config import FAST_SOLVER, SimConfig, SimParams
 from jumpjax.agents.td3 import TD3Config, TD3Hparams
@@ -31,8 +33,6 @@ class TrainConfig:
     updates_per_episode: float = 1.0  # gradient steps per collected episode (reference: 1)
     random_episodes: int = 1280  # uniform random actions first; updates start after them
     target_repeat: int = 6  # consecutive episodes per target (reference tg_rep = 5 -> 6)
-    target_r_max: float = 0.65  # training targets: r ~ U[0, r_max] around the foot (the reference's cylinder)
-    target_z_range: tuple[float, float] = (0.25, 0.5)  # and z ~ U[z_range] (the test grid spans r <= 0.78, z <= 0.6)
     buffer_capacity: int = 1_000_000
     chunk_episodes: int = 1000  # episodes per chunk: the host sees the state (logs, eval) only then
     eval_every: int = 25_000  # episodes between evaluations on the 726-target grid (and at every milestone)
@@ -50,10 +50,6 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "random_episodes" else 1):
                 raise ValueError(f"train.{name} must be a positive int, got {value!r}")
-        z = self.target_z_range
-        if not (isinstance(self.target_r_max, (int, float)) and self.target_r_max > 0 and len(z) == 2 and 0 < z[0] < z[1]):
-            raise ValueError(f"train.target_r_max must be > 0 and train.target_z_range two heights 0 < lo < hi, "
-                             f"got {self.target_r_max!r} and {z!r}")
         if not isinstance(self.deterministic, bool):
             raise ValueError(f"train.deterministic must be a bool, got {self.deterministic!r}")
         if not self.updates_per_episode >= 0:
@@ -67,13 +63,31 @@ class TrainConfig:
         return sorted(m for m in marks if m > start)
 
 
+@struct.dataclass
+class TrainParams:
+    """Traced settings of the GRL training loop: values, not shapes, so a sweep vmaps over them."""
+
+    target_r_max: float = 0.65  # training targets: r ~ U[0, r_max] around the foot (the reference's cylinder)
+    target_z_range: tuple[float, float] = (0.25, 0.5)  # and z ~ U[z_range] (the test grid spans r <= 0.78, z <= 0.6)
+
+    def check(self):
+        z = self.target_z_range
+        if not (isinstance(self.target_r_max, (int, float)) and self.target_r_max > 0 and len(z) == 2 and 0 < z[0] < z[1]):
+            raise ValueError(f"train.target_r_max must be > 0 and train.target_z_range two heights 0 < lo < hi, "
+                             f"got {self.target_r_max!r} and {z!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
     train: TrainConfig = TrainConfig()
+    train_params: TrainParams = TrainParams()
     td3: TD3Config = TD3Config()
     td3_hparams: TD3Hparams = TD3Hparams()
     sim: SimConfig = SimConfig()
     sim_params: SimParams = SimParams()
+
+    def __post_init__(self):
+        self.train_params.check()
 
 
 FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}
@@ -108,7 +122,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 # RPE with 5000 (results/h100_paper_b5000) than with 1000 (results/h100_paper_b1000).
 BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000}}
 
-_SECTIONS = {"train": ("train", None), "td3": ("td3", "td3_hparams"), "sim": ("sim", "sim_params")}
+_SECTIONS = {"train": ("train", "train_params"), "td3": ("td3", "td3_hparams"), "sim": ("sim", "sim_params")}
 
 
 def _section_fields(section: str) -> dict[str, tuple[str, Any]]:
@@ -223,13 +237,16 @@ def _named(kind, value, name: str):
     return kind(*(float(v) for v in value))
 
 
+TRACED = ("train_params", "td3_hparams", "sim_params")  # the RunConfig attributes a sweep may vary
+
+
 def sweep_grid(specs: list[str]) -> list[dict[str, float]]:
     """``td3.actor_lr=1e-4,3e-4 sim.kp=8,10`` -> the Cartesian product as override dicts."""
     axes = []
     for spec in specs:
         section, name, values = _split_override(spec)
         for attr, _, _ in _resolve(section, name):
-            if attr not in ("td3_hparams", "sim_params"):
+            if attr not in TRACED:
                 raise ValueError(f"{section}.{name} is static (it changes shapes or the program); "
                                  "only traced fields can be swept")
         try:
@@ -251,6 +268,10 @@ def make_config(preset: str = "paper", overrides: list[str] = (), backend: str =
     return apply_overrides(cfg, list(overrides))
 
 
+_ATTRS = {"train": TrainConfig, "train_params": TrainParams, "td3": TD3Config, "td3_hparams": TD3Hparams,
+          "sim": SimConfig, "sim_params": SimParams}
+
+
 def to_dict(cfg: RunConfig) -> dict:
     def plain(x):
         if dataclasses.is_dataclass(x):
@@ -262,7 +283,7 @@ def to_dict(cfg: RunConfig) -> dict:
         if hasattr(x, "tolist"):
             return x.tolist()
         return x
-    return {attr: plain(getattr(cfg, attr)) for attr in ("train", "td3", "td3_hparams", "sim", "sim_params")}
+    return {attr: plain(getattr(cfg, attr)) for attr in _ATTRS}
 
 
 def from_dict(data: dict) -> RunConfig:
@@ -270,8 +291,12 @@ def from_dict(data: dict) -> RunConfig:
     def tuples(x):
         return tuple(tuples(v) for v in x) if isinstance(x, list) else x
     parts = {}
-    for attr, cls in (("train", TrainConfig), ("td3", TD3Config), ("td3_hparams", TD3Hparams),
-                      ("sim", SimConfig), ("sim_params", SimParams)):
+    data = dict(data)
+    if "train_params" not in data and isinstance(data.get("train"), dict):  # runs recorded before train_params
+        train = dict(data["train"])
+        data["train_params"] = {k: train.pop(k) for k in ("target_r_max", "target_z_range") if k in train}
+        data["train"] = train
+    for attr, cls in _ATTRS.items():
         section = data.get(attr)
         if not isinstance(section, dict):
             raise ValueError(f"config has no section {attr!r}")
