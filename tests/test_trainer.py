@@ -269,3 +269,21 @@ def test_short_run_learns_over_the_random_policy(tmp_path):
     learned_reward = result["eval"]["mean_reward"][0]
     # the reward is the objective; RPE needs more episodes (after 1,500 many targets still abort)
     assert learned_reward > 2 * random_reward > 0, (learned_reward, random_reward)
+
+
+@pytest.mark.parametrize("background", [True, False])
+def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_and_errors(background):
+    """The evaluation program of an accelerator run compiles in a thread (CPU runs compile it at
+    once); either way the first call returns the compiled program's result, and a compile error
+    surfaces there, not silently."""
+    from jumpjax.grl.experiment import _Compiling
+
+    f = jax.jit(lambda x, y: jnp.sin(x) @ y)
+    x, y = jnp.arange(6.0).reshape(2, 3), jnp.ones((3, 4))
+    shapes = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in (x, y)]
+    program = _Compiling(lambda: f.lower(*shapes).compile(), background=background)
+    np.testing.assert_array_equal(np.asarray(program(x, y)), np.asarray(jnp.sin(x) @ y))
+    assert program.compile_s > 0
+    bad = lambda: f.lower(jax.ShapeDtypeStruct((2, 3), jnp.float32), jax.ShapeDtypeStruct((4, 4), jnp.float32)).compile()
+    with pytest.raises(TypeError, match="dot_general"):
+        _Compiling(bad, background=background)(x, y)  # at the call in the background, at once otherwise

@@ -54,14 +54,18 @@ _PROGRAMS_KEPT = 4
 class _Compiling:
     """A compiled program that may still be compiling: the first call waits for it."""
 
-    def __init__(self, compile_fn):
+    def __init__(self, compile_fn, background: bool):
         def timed():
             t = time.perf_counter()
             program = compile_fn()
             return program, time.perf_counter() - t
-        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-compile")
-        self._future = pool.submit(timed)
-        pool.shutdown(wait=False)
+        if background:
+            pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-compile")
+            self._future = pool.submit(timed)
+            pool.shutdown(wait=False)
+        else:
+            self._future = concurrent.futures.Future()
+            self._future.set_result(timed())
 
     @property
     def compile_s(self) -> float:
@@ -161,8 +165,10 @@ class Experiment:
     def _programs(self, state):
         """The compiled chunk and evaluation programs for ``state``, compiled once per process.
 
-        The chunk is compiled here; the evaluation is traced and compiled in a background thread
-        while the first chunks train, and awaited at the first evaluation."""
+        The chunk is compiled first. On an accelerator the evaluation is then traced and compiled
+        in a background thread while the first chunks train (awaited at the first evaluation); on
+        the CPU, where the compile would take its cores from the training, it is compiled at once
+        (the README's quick run, 2 cores: 452 s in the background against 406 s at once)."""
         key = self._program_key(state)
         self._compiled_here = key not in _PROGRAMS
         if key in _PROGRAMS:
@@ -174,7 +180,7 @@ class Experiment:
             sharding = getattr(x, "sharding", None)
             return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if isinstance(sharding, NamedSharding) else None)
         params = jax.tree.map(abstract, (state.agent.actor_params, self.hparams))
-        evaluate = _Compiling(lambda: self._eval.lower(*params).compile())
+        evaluate = _Compiling(lambda: self._eval.lower(*params).compile(), background=jax.default_backend() != "cpu")
         _PROGRAMS[key] = (chunk, evaluate)
         while len(_PROGRAMS) > _PROGRAMS_KEPT:
             _PROGRAMS.popitem(last=False)
