@@ -134,8 +134,8 @@ def main(argv=None):
         return 2
     print(f"run directory: {experiment.run_dir}")
     result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
-    evaluation = (f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background" if jax.default_backend() != "cpu"
-                  else f"the evaluation's {result['eval_compile_s']:.1f} s of it")
+    evaluation = (f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
+                  if result["eval_compiled_in_background"] else f"the evaluation's {result['eval_compile_s']:.1f} s of it")
     print(f"compile {result['compile_s']:.1f} s ({evaluation}), training {result['train_s']:.1f} s "
           f"({result['episodes_per_s']:.0f} episodes/s), {result['episodes']} episodes")
     if result["eval"]:

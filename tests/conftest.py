@@ -75,4 +75,3 @@ def load_bench_fddp():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
-

@@ -183,3 +183,13 @@ def test_mjx_matches_mujoco_c(rollout):
     assert np.median(error) < 1e-5 and np.max(error) < 2e-2
     liftoff = np.linalg.norm(np.asarray(mjx_rec.c_lo_actual) - c_rec.c_lo_actual, axis=1)[regular]
     assert np.sum(liftoff < 1e-3) >= regular.sum() - 1
+
+
+def test_mujoco_c_over_worker_processes_equals_one_process():
+    """``mujoco_c.rollout(..., workers=2)`` (one spawned process per share) returns the records of
+    the in-process run, in the targets' order."""
+    targets, actions = GOOD_JUMPS[:2, :3], GOOD_JUMPS[:2, 3:]
+    one = mujoco_c.rollout(SimParams(), targets, actions)
+    two = mujoco_c.rollout(SimParams(), targets, actions, workers=2)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two)):
+        np.testing.assert_array_equal(a, b)

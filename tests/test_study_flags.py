@@ -269,13 +269,13 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
     draw = lambda j: target_sets.sample_training_targets(jax.random.fold_in(key, j // 6), 1)[0]
     np.testing.assert_array_equal(default, np.asarray(jax.vmap(draw)(index)))  # today's stream, bit for bit
     # the training loop's traced cylinder (float64 under x64) draws the same stream bit for bit
-    traced = jax.jit(lambda i, tp: trainer.targets_of(i, key, base, tp))(index, trainer.make_hparams(base).train)
-    np.testing.assert_array_equal(np.asarray(traced), default)
+    traced = jax.jit(lambda i, tp: trainer.targets_of(i, key, base, tp))
+    np.testing.assert_array_equal(np.asarray(traced(index, trainer.make_hparams(base).train)), default)
     wide_cfg = make_config("tiny", ["train.target_r_max=0.78", "train.target_z_range=0.25,0.6"])
     wide = np.asarray(trainer.targets_of(index, key, wide_cfg))
     # traced: one compiled program serves both cylinders
-    np.testing.assert_array_equal(np.asarray(
-        jax.jit(lambda i, tp: trainer.targets_of(i, key, base, tp))(index, trainer.make_hparams(wide_cfg).train)), wide)
+    np.testing.assert_array_equal(np.asarray(traced(index, trainer.make_hparams(wide_cfg).train)), wide)
+    assert traced._cache_size() == 1
     # the same uniform draws: the angle is kept, r scales by 0.78 / 0.65, z - 0.25 by 0.35 / 0.25
     np.testing.assert_allclose(np.arctan2(wide[:, 1], wide[:, 0]), np.arctan2(default[:, 1], default[:, 0]), atol=1e-9)
     np.testing.assert_allclose(np.hypot(wide[:, 0], wide[:, 1]), np.hypot(default[:, 0], default[:, 1]) * 0.78 / 0.65,

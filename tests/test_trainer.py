@@ -17,7 +17,6 @@ from jumpjax.grl import run_logs, trainer
 from jumpjax.jump import reward
 from jumpjax.runs import checkpoint
 from jumpjax.grl.experiment import Experiment
-from jumpjax.grl.observation import Observation
 from jumpjax.runs.run_config import make_config, sweep_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing
 import os
 import time
 
@@ -27,7 +26,7 @@ from jumpjax.e2e.env import JumpEnv
 from jumpjax.jump import episode
 from jumpjax.jump.config import ACCURATE_SOLVER
 from jumpjax.jump.inputs import check_targets
-from jumpjax.jump.mujoco_c import numpy_params
+from jumpjax.jump.mujoco_c import map_in_processes, numpy_params
 from jumpjax.jump.model import load
 from jumpjax.task import metrics
 
@@ -123,16 +122,7 @@ def rollout_mujoco_parallel(cfg: E2EConfig, actor, targets, workers: int) -> dic
     targets = np.asarray(targets, dtype=np.float64)
     chunks = [c for c in np.array_split(np.arange(len(targets)), workers) if len(c)]
     shares = [(cfg, jax.device_get(actor), targets[c]) for c in chunks]
-    before = os.environ.get("JAX_PLATFORMS")
-    os.environ["JAX_PLATFORMS"] = "cpu"  # inherited by the spawned workers
-    try:
-        with multiprocessing.get_context("spawn").Pool(len(chunks)) as pool:
-            parts = pool.map(_mujoco_share, shares)
-    finally:
-        if before is None:
-            os.environ.pop("JAX_PLATFORMS", None)
-        else:
-            os.environ["JAX_PLATFORMS"] = before
+    parts = map_in_processes(_mujoco_share, shares, jax_on_cpu=True)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 

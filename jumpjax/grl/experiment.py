@@ -59,6 +59,7 @@ class _Compiling:
             t = time.perf_counter()
             program = compile_fn()
             return program, time.perf_counter() - t
+        self.background = background
         if background:
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-compile")
             self._future = pool.submit(timed)
@@ -232,7 +233,8 @@ class Experiment:
             for log in loggers:
                 log.close()
             bar.close()
-        result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0, train_s=train_s,
+        result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0,
+                      eval_compiled_in_background=evaluate.background, train_s=train_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:

@@ -86,6 +86,26 @@ def _jumps(args):
     return [jump(monopod, params, g, a, p) for g, a, p in zip(targets, actions, perts)]
 
 
+def map_in_processes(fn, parts: list, jax_on_cpu: bool = False) -> list:
+    """``[fn(part) for part in parts]``, one spawned process per part, in order. ``jax_on_cpu``:
+    the workers run JAX on the CPU (``JAX_PLATFORMS=cpu``, inherited), so that a policy queried
+    there never claims the GPU."""
+    import multiprocessing
+    import os
+
+    before = os.environ.get("JAX_PLATFORMS")
+    if jax_on_cpu:
+        os.environ["JAX_PLATFORMS"] = "cpu"
+    try:
+        with multiprocessing.get_context("spawn").Pool(len(parts)) as processes:
+            return processes.map(fn, parts)
+    finally:
+        if before is None:
+            os.environ.pop("JAX_PLATFORMS", None)
+        else:
+            os.environ["JAX_PLATFORMS"] = before
+
+
 def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), workers: int = 1,
             perturbation=None) -> episode.JumpRecord:
     """Jumps one after another (or split over ``workers`` processes); returns the records
@@ -105,12 +125,9 @@ def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), w
             raise ValueError(f"a batch of {np.shape(perturbation.kp)[0]} perturbations for {n} jumps")
         perts = [jax.tree.map(lambda x, i=i: np.asarray(x)[i], perturbation) for i in range(n)]
     if workers > 1 and n > 1:
-        import multiprocessing
-
         chunks = np.array_split(np.arange(n), workers)
         parts = [(params, targets[c], actions[c], cfg, [perts[i] for i in c]) for c in chunks]
-        with multiprocessing.get_context("spawn").Pool(workers) as processes:
-            records = [r for part in processes.map(_jumps, parts) for r in part]
+        records = [r for part in map_in_processes(_jumps, parts) for r in part]
     else:
         records = _jumps((params, targets, actions, cfg, perts))
     return jax.tree.map(lambda *fields: np.stack(fields), *records)  # cost terms stay named
