@@ -77,3 +77,25 @@ def test_rejects_bad_arguments(rollout, grid_targets):
         oracle.cem_oracle(rollout, grid_targets, jax.random.key(0), iterations=0)
     with pytest.raises(ValueError, match="targets"):
         oracle.cem_oracle(rollout, grid_targets[:, :2], jax.random.key(0))
+
+
+def test_demonstrations_are_solved_on_training_targets_and_round_trip(rollout, tmp_path):
+    """``demonstrations.solve`` draws its targets from the training cylinder (never the test grid),
+    spends iterations x population episodes on each, and its file loads back unchanged."""
+    from jumpjax.grl import demonstrations
+
+    r_max, z_range = 0.5, (0.3, 0.45)  # a cylinder of its own, to see that it is honoured
+    result = demonstrations.solve(rollout, 6, seed=3, r_max=r_max, z_range=z_range, iterations=ITERATIONS,
+                                  population=POPULATION, group=6)  # 48 jumps a batch: the module's program
+    t = result["targets"]
+    assert t.shape == (6, 3) and np.all(np.hypot(t[:, 0], t[:, 1]) <= r_max) and np.all((t[:, 2] >= 0.3) & (t[:, 2] <= 0.45))
+    grid = targets.test_grid()
+    assert np.min(np.linalg.norm(t[:, None] - grid[None], axis=-1)) > 1e-6
+    assert result["episodes"] == 6 * ITERATIONS * POPULATION and np.all(np.abs(result["actions"]) <= 1)
+    np.testing.assert_allclose(metrics.rpe(result["c_end"], t), result["rpe"], rtol=1e-12)
+    path = str(tmp_path / "demos.npz")
+    demonstrations.save(path, result, dict(seed=3))
+    demos, meta = demonstrations.load(path)
+    np.testing.assert_array_equal(np.asarray(demos.targets), t)
+    np.testing.assert_array_equal(np.asarray(demos.actions), result["actions"].astype(np.float32))
+    assert meta["episodes"] == 6 * ITERATIONS * POPULATION and meta["seed"] == 3

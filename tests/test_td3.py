@@ -225,6 +225,54 @@ def test_actor_loss_adam_step_and_soft_update_match_numpy():
     assert_layers_close(jax.tree.map(lambda p: p[0], new_state.target_critic_params), soft(critic, new_critic))
 
 
+def test_behaviour_cloning_term_and_its_actor_step_match_numpy():
+    """With demonstrations, the actor loss is TD3+BC's: -mean Q + w mean|Q| mean (pi(s_d) - a_d)^2,
+    mean|Q| held constant; its Adam step is the numpy gradient of both terms. The critic step is
+    the plain one (the demonstrations are for the actor only)."""
+    cfg = dataclasses.replace(SINGLE, policy_delay=1)
+    hp = td3.TD3Hparams(actor_lr=1e-3, critic_lr=1e-3, bc_weight=0.7)
+    state = fresh_state(SINGLE, 3)
+    batch = make_batch(4, done=1.0)
+    rng = np.random.default_rng(8)
+    demo = dict(obs=jnp.asarray(rng.normal(size=(8, 6)), jnp.float32),
+                action=jnp.asarray(rng.uniform(-1, 1, size=(8, 5)), jnp.float32))
+    new_state, metrics = update(state, batch, jax.random.key(5), cfg, hp, demo)
+    plain_state, _ = update(state, batch, jax.random.key(5), cfg, hp)
+    assert same(new_state.critic_params, plain_state.critic_params)
+
+    b, d = np_batch(batch), np_batch(demo)
+    new_critic = np_layers(jax.tree.map(lambda p: p[0], new_state.critic_params))
+    actor = np_layers(state.actor_params)
+    actor_acts = np_forward(actor, b["obs"])
+    action = np.tanh(actor_acts[-1])
+    q_acts = np_forward(new_critic, np.concatenate([b["obs"], action], axis=-1))
+    q = q_acts[-1][:, 0]
+    demo_acts = np_forward(actor, d["obs"])
+    demo_action = np.tanh(demo_acts[-1])
+    scale = 0.7 * np.abs(q).mean()
+    expected_loss = -q.mean() + scale * np.mean((demo_action - d["action"]) ** 2)
+    np.testing.assert_allclose(metrics["actor_loss"], expected_loss, rtol=1e-5, atol=1e-6)
+    _, d_input = np_backward(new_critic, q_acts, np.full((BATCH, 1), -1.0 / BATCH))
+    q_grads, _ = np_backward(actor, actor_acts, d_input[:, 6:] * (1 - action**2))
+    d_demo = scale * 2.0 * (demo_action - d["action"]) / demo_action.size
+    bc_grads, _ = np_backward(actor, demo_acts, d_demo * (1 - demo_action**2))
+    grads = [(qw + bw, qb + bb) for (qw, qb), (bw, bb) in zip(q_grads, bc_grads)]
+    assert_layers_close(new_state.actor_params, np_first_adam_step(actor, grads, lr=1e-3))
+    # and the cloning term moved the actor: it is not the plain step
+    assert not same(new_state.actor_params, plain_state.actor_params)
+
+
+def test_zero_behaviour_cloning_weight_is_the_plain_actor_step():
+    cfg = dataclasses.replace(SINGLE, policy_delay=1)
+    hp = td3.TD3Hparams(actor_lr=1e-3, critic_lr=1e-3)
+    state, batch = fresh_state(SINGLE, 3), make_batch(4, done=1.0)
+    demo = dict(obs=random_obs(9, 8), action=jnp.full((8, 5), 0.5, jnp.float32))
+    cloned, _ = update(state, batch, jax.random.key(5), cfg, hp, demo)
+    plain, _ = update(state, batch, jax.random.key(5), cfg, hp)
+    for a, b in zip(jax.tree.leaves(cloned.actor_params), jax.tree.leaves(plain.actor_params)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-7)
+
+
 # ---------- policy delay ----------
 
 

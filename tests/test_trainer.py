@@ -238,6 +238,39 @@ def test_sweep_equals_separate_runs(tmp_path):
     assert not np.allclose(actor(swept, 0), actor(swept, 1))
 
 
+def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path):
+    """Hand-made demonstrations (one fixed action on 64 training targets) and td3.bc_weight swept
+    in one program: weight 0 trains as plain GRL does (the lr = 1e-3 member of the sweep test's
+    program), a large weight pulls the actor's actions towards the demonstrated one. The run keeps
+    a copy of the file, so it loads (and resumes) without the original."""
+    from jumpjax.grl import demonstrations
+    from jumpjax.task.targets import sample_training_targets
+
+    targets = np.asarray(sample_training_targets(jax.random.PRNGKey(5), 64), np.float64)
+    shown = np.array([0.5, -0.5, 0.3, 0.0, -0.3])
+    path = str(tmp_path / "demos.npz")
+    demonstrations.save(path, dict(targets=targets, actions=np.tile(shown, (64, 1)), rpe=np.zeros(64), c_end=targets,
+                                   episodes=0, seconds=0.0), {})
+    cloned, _ = _run(tmp_path, "cloned", overrides=[f"train.demonstrations={path}"],
+                     sweep=["td3.lr=1e-3", "td3.bc_weight=0,100"], stop_after=96)
+    plain, _ = _run(tmp_path, "plain", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)
+    learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
+    for a, b in zip(learned(cloned), learned(plain)):  # another program: round-off may differ
+        np.testing.assert_allclose(np.asarray(a[0], float), np.asarray(b[1], float), rtol=1e-5, atol=1e-6)
+    gaps = []
+    for agent in range(2):
+        rows = list(csv.DictReader(open(os.path.join(cloned.run_dir, f"agent_{agent:03d}", "metrics.csv"))))
+        actor = jax.tree.map(lambda x: x[agent], cloned.state.agent.actor_params)
+        actions = np.asarray(td3.policy(actor, jnp.asarray(np.concatenate(
+            [np.broadcast_to(cloned.cfg.sim.c0, targets.shape), targets], -1), jnp.float32), cloned.cfg.td3))
+        gaps.append(np.mean((actions - shown) ** 2))  # recomputed here from the actor
+        assert float(rows[-1]["demo_gap"]) == pytest.approx(gaps[-1], rel=1e-4)
+    assert gaps[1] < 0.7 * gaps[0], gaps
+    os.remove(path)
+    again = Experiment.load(cloned.run_dir)
+    np.testing.assert_array_equal(np.asarray(again.demos.actions), np.tile(shown, (64, 1)).astype(np.float32))
+
+
 def test_sharded_seeds_equal_the_single_device_run(tmp_path):
     """Two agents on two forced host devices give the per-agent results of the unsharded run."""
     _run(tmp_path, "unsharded", seeds=(0, 1))

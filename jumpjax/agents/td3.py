@@ -78,6 +78,8 @@ class TD3Hparams:
     target policy smoothing of the twin critic. ``expl_noise_decay`` > 0 moves the
     exploration std linearly from ``expl_noise`` to ``expl_noise_final`` over that many
     episodes after the warm-up (the trainer's ``exploration_std``); 0 keeps it constant.
+    ``bc_weight`` scales the behaviour-cloning term of the actor loss when the update gets
+    demonstrations (``_actor_loss``); without them it is unused.
     """
 
     actor_lr: jax.Array | float = 1e-4
@@ -89,6 +91,7 @@ class TD3Hparams:
     noise_clip: jax.Array | float = 0.5
     expl_noise_final: jax.Array | float = 0.0
     expl_noise_decay: jax.Array | float = 0.0
+    bc_weight: jax.Array | float = 0.0
 
 
 def _torch_linear_init(fan_in: int):
@@ -247,20 +250,30 @@ def _critic_loss(critic_params, batch, y, cfg):
     return jnp.sum(jnp.mean((q - y) ** 2, axis=-1)), q
 
 
-def _actor_loss(actor_params, critic_params, obs, cfg):
-    """-mean Q_1(s, pi(s)); only the first critic drives the actor."""
+def _actor_loss(actor_params, critic_params, obs, cfg, demo=None, bc_weight=0.0):
+    """-mean Q_1(s, pi(s)); only the first critic drives the actor.
+
+    With ``demo`` (obs, action), TD3+BC's behaviour cloning (Fujimoto & Gu, 2021) is added:
+    bc_weight * mean|Q_1| * mean_ij (pi(s_i)_j - a_ij)^2, the Q scale held constant (no gradient),
+    so that the weight does not depend on the reward's scale (TD3+BC's alpha = 2.5 is
+    bc_weight = 0.4); bc_weight = 0 leaves the loss at -mean Q_1."""
     first_critic = jax.tree.map(lambda p: p[0], critic_params)
-    return -jnp.mean(Critic(cfg.hidden, cfg.critic_layernorm).apply(first_critic, obs, policy(actor_params, obs, cfg)))
+    q = Critic(cfg.hidden, cfg.critic_layernorm).apply(first_critic, obs, policy(actor_params, obs, cfg))
+    if demo is None:
+        return -jnp.mean(q)
+    gap = jnp.mean((policy(actor_params, demo["obs"], cfg) - demo["action"]) ** 2)
+    return -jnp.mean(q) + bc_weight * jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) * gap
 
 
 def _soft_update(target, online, tau):
     return jax.tree.map(lambda t, o: t + tau * (o - t), target, online)
 
 
-def _delayed_update(state: TD3State, obs, cfg: TD3Config, hp: TD3Hparams) -> TD3State:
+def _delayed_update(state: TD3State, obs, cfg: TD3Config, hp: TD3Hparams, demo=None) -> TD3State:
     """Actor step against the (already updated) critic, then Polyak-average
     both target networks towards the online ones."""
-    actor_loss, grads = jax.value_and_grad(_actor_loss)(state.actor_params, state.critic_params, obs, cfg)
+    actor_loss, grads = jax.value_and_grad(_actor_loss)(state.actor_params, state.critic_params, obs, cfg,
+                                                        demo, hp.bc_weight)
     actor_params, actor_opt_state = _descend(
         _actor_optimizer(), grads, state.actor_opt_state, state.actor_params, hp.actor_lr
     )
@@ -273,12 +286,15 @@ def _delayed_update(state: TD3State, obs, cfg: TD3Config, hp: TD3Hparams) -> TD3
     )
 
 
-def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams) -> tuple[TD3State, dict]:
+def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams, demo: Batch | None = None
+           ) -> tuple[TD3State, dict]:
     """One critic gradient step; on every ``policy_delay``-th call also the
     actor step and soft target updates.
 
     batch: obs (B, obs_dim), action (B, act_dim), reward (B,), next_obs (B, obs_dim), done (B,).
     key: only used for the twin critic's target smoothing noise.
+    demo: an optional behaviour-cloning batch, obs (D, obs_dim) and action (D, act_dim), for the
+    actor step (``_actor_loss``); None is plain TD3.
     metrics: critic_loss (before the step), actor_loss (most recent actor
     update, NaN before the first), q_mean (mean Q_1 on the batch before the step).
     """
@@ -290,7 +306,7 @@ def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams) -
     state = state.replace(critic_params=critic_params, critic_opt_state=critic_opt_state)
     state = jax.lax.cond(
         (state.step + 1) % cfg.policy_delay == 0,
-        lambda s: _delayed_update(s, batch["obs"], cfg, hp),
+        lambda s: _delayed_update(s, batch["obs"], cfg, hp, demo),
         lambda s: s,
         state,
     )

@@ -13,6 +13,7 @@ import concurrent.futures
 import json
 import os
 import platform
+import shutil
 import time
 
 import jax
@@ -22,7 +23,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jumpjax import __version__
-from jumpjax.grl import run_logs, trainer
+from jumpjax.grl import demonstrations, run_logs, trainer
 from jumpjax.runs import checkpoint, determinism
 from jumpjax.runs.run_config import RunConfig, apply_overrides, to_dict
 from jumpjax.runs.run_dir import Agent, RunDir
@@ -94,21 +95,40 @@ class Experiment:
         self.eval_sim = Simulator(cfg.sim.accurate()) if accurate else self.sim
         self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
         self.mesh = self._mesh(len(agents))
-        self._chunk = jax.jit(jax.vmap(lambda s, h, end: trainer.train_chunk(self.sim, cfg, s, h, end),
-                                       in_axes=(0, 0, None)), donate_argnums=0)
+        self.demos, self.demo_meta = self._demonstrations()
+        self._chunk = jax.jit(jax.vmap(lambda s, h, end, d: trainer.train_chunk(self.sim, cfg, s, h, end, d),
+                                       in_axes=(0, 0, None, None)), donate_argnums=0)
         self.eval_targets = load_targets(cfg.train.eval_targets)
         self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, self.eval_targets)["summary"]))
 
     # ---- construction -------------------------------------------------------------------
+    DEMONSTRATIONS = "demonstrations.npz"  # a run's copy of its train.demonstrations file
+
     @staticmethod
     def create(cfg: RunConfig, run_dir: str, seeds: list[int], sweep: list[dict]) -> "Experiment":
         _check_deterministic(cfg)
         agents = [Agent(seed, combo) for combo in sweep for seed in seeds]
-        return Experiment(RunDir.create(run_dir, cfg, agents, environment()))
+        for combo in sweep:  # each agent's configuration is checked before the run directory exists
+            apply_overrides(cfg, combo)
+        if cfg.train.demonstrations:
+            demonstrations.load(cfg.train.demonstrations)  # a bad file fails here, not in a half-made run
+        run = RunDir.create(run_dir, cfg, agents, environment())
+        if cfg.train.demonstrations:  # the run keeps its own copy, so that --resume needs nothing else
+            shutil.copyfile(cfg.train.demonstrations, os.path.join(run_dir, Experiment.DEMONSTRATIONS))
+        return Experiment(run)
 
     @staticmethod
     def load(run_dir: str) -> "Experiment":
         return Experiment(RunDir(run_dir))
+
+    def _demonstrations(self):
+        """The run's oracle demonstrations (its copy of ``train.demonstrations``) and their
+        metadata, or (None, None)."""
+        if not self.cfg.train.demonstrations:
+            return None, None
+        copy = os.path.join(self.run_dir, self.DEMONSTRATIONS)
+        demos, meta = demonstrations.load(copy if os.path.exists(copy) else self.cfg.train.demonstrations)
+        return demos.replace(targets=demos.targets.astype(jnp.result_type(float))), meta
 
     def _mesh(self, n_agents: int):
         devices = jax.devices()
@@ -160,7 +180,7 @@ class Experiment:
             return tuple((x.shape, str(x.dtype), str(getattr(x, "sharding", None))) for x in jax.tree.leaves(tree))
         static = {k: v for k, v in to_dict(self.cfg).items() if k in ("train", "td3", "sim")}
         return (json.dumps(static, sort_keys=True), np.asarray(self.eval_targets).tobytes(),
-                str(jax.tree.structure((state, self.hparams))), signature((state, self.hparams)),
+                str(jax.tree.structure((state, self.hparams, self.demos))), signature((state, self.hparams, self.demos)),
                 bool(jax.config.jax_enable_x64), jax.default_backend())
 
     def _programs(self, state):
@@ -175,7 +195,7 @@ class Experiment:
         if key in _PROGRAMS:
             _PROGRAMS.move_to_end(key)
             return _PROGRAMS[key]
-        chunk = self._chunk.lower(state, self.hparams, np.int32(0)).compile()
+        chunk = self._chunk.lower(state, self.hparams, np.int32(0), self.demos).compile()
         # shapes only (the chunk donates the state's buffers); a sharded input keeps its sharding
         def abstract(x):
             sharding = getattr(x, "sharding", None)
@@ -210,7 +230,7 @@ class Experiment:
         try:
             for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
-                state, sums = chunk(state, self.hparams, np.int32(boundary))
+                state, sums = chunk(state, self.hparams, np.int32(boundary), self.demos)
                 logs = trainer.summarize_logs(jax.device_get(sums))
                 done = int(np.asarray(jax.device_get(state.episodes)).min())
                 if done != boundary:

@@ -6,7 +6,8 @@ episodes; uniform actions during the warm-up, then the *current* actor + Gaussia
 advances every slot by K physics steps, harvests the jumps that ended into the device replay
 buffer and runs the gradient steps due (``updates_per_episode`` per harvested episode beyond the
 warm-up). ``train_chunk`` loops until an exact episode count; the host sees the state only
-between chunks. Every function is pure in (``AgentState``, ``Hparams``), so seeds and sweeps
+between chunks. With oracle demonstrations (``train.demonstrations``) every actor step also
+clones a batch of them (``td3.bc_weight``). Every function is pure in (``AgentState``, ``Hparams``), so seeds and sweeps
 are a ``vmap`` away.
 """
 
@@ -23,6 +24,7 @@ from jumpjax.jump import perturbation, pool, reward
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig, TrainParams
 from jumpjax.jump.simulator import Simulator
+from jumpjax.grl.demonstrations import DEMO_STREAM, Demonstrations
 from jumpjax.grl.observation import ACT_DIM, OBS_DIM, Observation, greedy_actions
 from jumpjax.task.targets import sample_training_targets, test_grid
 
@@ -145,8 +147,10 @@ COST_LOGS = tuple(f"cost_{name}" for name in reward.COST_NAMES)
 LOG_SUMS = ("reward", "landing", "distance", "rpe", "feasible", "touchdown", "aborted", "singular", "nonfinite") + COST_LOGS
 
 
-def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict):
-    """Refill free slots, advance K steps, harvest up to ``end`` episodes, run the updates due."""
+def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict,
+               demos: Demonstrations | None = None):
+    """Refill free slots, advance K steps, harvest up to ``end`` episodes, run the updates due
+    (each with a behaviour-cloning batch of ``demos`` if given)."""
     tc = cfg.train
     key, act_key, update_key = jax.random.split(state.key, 3)
     c0 = jnp.asarray(cfg.sim.c0, dtype=jnp.result_type(float))
@@ -183,9 +187,12 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
         agent, _ = carry
         sample_key, step_key = jax.random.split(jax.random.fold_in(update_key, i))
         batch = replay.sample(buffer, sample_key, cfg.td3.batch_size)
-        return td3.update(agent, batch, step_key, cfg.td3, hp.td3)
+        demo = None if demos is None else demos.sample(
+            jax.random.fold_in(step_key, DEMO_STREAM), cfg.td3.batch_size, observe)  # the key stream of plain GRL is untouched
+        return td3.update(agent, batch, step_key, cfg.td3, hp.td3, demo)
 
     agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
+    extra = {} if demos is None else dict(demo_gap=demo_gap(agent.actor_params, demos, cfg))
     rpe = metrics.rpe(records.c_end, jump_targets, c0)
     per_jump = dict(reward=records.reward, distance=records.distance, rpe=rpe, feasible=rpe <= metrics.FEASIBLE_RPE,
                     touchdown=records.touchdown, aborted=records.aborted, singular=records.singular,
@@ -196,31 +203,42 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
          for k, v in per_jump.items()},
         harvested=sums["harvested"] + jnp.sum(take, dtype=jnp.int32), updates=sums["updates"] + n_updates,
         useful_steps=sums["useful_steps"] + useful, computed_steps=sums["computed_steps"] + take.shape[0] * tc.pool_steps,
-        iterations=sums["iterations"] + 1, losses=losses)
+        iterations=sums["iterations"] + 1, losses=losses, **extra)
     state = AgentState(agent=agent, buffer=buffer, key=key, target_key=state.target_key, episodes=episodes,
                        started=state.started + jnp.sum(start, dtype=jnp.int32), slots=slots,
                        slot_obs=slot_obs, slot_action=slot_action)
     return state, sums
 
 
-def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end):
+def demo_gap(actor_params, demos: Demonstrations, cfg: RunConfig):
+    """Mean squared distance of the actor's actions from the demonstrated ones, over (at most) the
+    first 256 demonstrations: how closely the policy follows the oracle on its targets."""
+    head = Demonstrations(targets=demos.targets[:256], actions=demos.actions[:256])
+    actions = greedy_actions(Observation.of(cfg), cfg.td3, actor_params, head.targets)
+    return jnp.mean((actions - head.actions) ** 2)
+
+
+def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end,
+                demos: Demonstrations | None = None):
     """Trains until exactly ``end`` episodes have been harvested; returns (state, logs).
 
     ``end`` is traced, so one compiled program serves every chunk of a run. Logs are summed over
-    the chunk's episodes and iterations (``summarize_logs`` turns them into means).
+    the chunk's episodes and iterations (``summarize_logs`` turns them into means). ``demos``
+    (shared by every agent) adds behaviour cloning to the actor steps and ``demo_gap`` to the logs.
     """
     wide = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     nan = jnp.float32(jnp.nan)
     sums = dict({k: jnp.zeros((), wide) for k in LOG_SUMS}, harvested=jnp.int32(0), updates=jnp.int32(0),
                 useful_steps=jnp.int32(0), computed_steps=jnp.int32(0), iterations=jnp.int32(0),
-                losses=dict(critic_loss=nan, actor_loss=nan, q_mean=nan))
+                losses=dict(critic_loss=nan, actor_loss=nan, q_mean=nan),
+                **({} if demos is None else dict(demo_gap=nan)))
     end = jnp.minimum(jnp.asarray(end, jnp.int32), cfg.train.episodes)
 
     def cond(carry):
         return carry[0].episodes < end
 
     def body(carry):
-        return _iteration(sim, cfg, carry[0], hp, end, carry[1])
+        return _iteration(sim, cfg, carry[0], hp, end, carry[1], demos)
 
     return jax.lax.while_loop(cond, body, (state, sums))
 
@@ -233,6 +251,8 @@ def summarize_logs(sums) -> dict:
                 episodes_harvested=np.asarray(sums["harvested"]), useful_steps=np.asarray(sums["useful_steps"]),
                 computed_steps=np.asarray(sums["computed_steps"]), iterations=np.asarray(sums["iterations"]),
                 **{k: np.asarray(v) for k, v in sums["losses"].items()})
+    if "demo_gap" in sums:  # the last iteration's
+        logs["demo_gap"] = np.asarray(sums["demo_gap"])
     return logs
 
 

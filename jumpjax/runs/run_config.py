@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 from typing import Any
 
 from flax import struct
@@ -43,6 +44,7 @@ class TrainConfig:
     eval_targets: str = "grid"  # the 726-point test grid, 'random:N:SEED' or a CSV file of x, y, z
     seed: int = 0
     deterministic: bool = False  # XLA's deterministic GPU ops (jumpjax/runs/determinism.py; train.py --deterministic)
+    demonstrations: str = ""  # an oracle demonstration file (jumpjax/grl/demonstrations.py) for td3.bc_weight; "" none
 
     def __post_init__(self):
         for name in ("episodes", "batch_jumps", "pool_steps", "random_episodes", "target_repeat", "buffer_capacity",
@@ -52,6 +54,8 @@ class TrainConfig:
                 raise ValueError(f"train.{name} must be a positive int, got {value!r}")
         if not isinstance(self.deterministic, bool):
             raise ValueError(f"train.deterministic must be a bool, got {self.deterministic!r}")
+        if not isinstance(self.demonstrations, str):
+            raise ValueError(f"train.demonstrations must be a file path or '', got {self.demonstrations!r}")
         if not self.updates_per_episode >= 0:
             raise ValueError(f"train.updates_per_episode must be >= 0, got {self.updates_per_episode}")
 
@@ -88,6 +92,12 @@ class RunConfig:
 
     def __post_init__(self):
         self.train_params.check()
+        bc = self.td3_hparams.bc_weight
+        if isinstance(bc, (bool, str)) or not (math.isfinite(bc) and bc >= 0):
+            raise ValueError(f"td3.bc_weight must be a finite number >= 0, got {bc!r}")
+        if bc > 0 and not self.train.demonstrations:
+            raise ValueError("td3.bc_weight > 0 clones demonstrations: set train.demonstrations=FILE "
+                             "(python -m jumpjax.grl.demonstrations makes one)")
 
 
 FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}

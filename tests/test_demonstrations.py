@@ -1,0 +1,54 @@
+"""Oracle demonstration files: what a malformed one gets, and how the run configuration checks
+their use (the training with them: tests/test_trainer.py; their solving: tests/test_oracle.py)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from jumpjax.grl import demonstrations
+from jumpjax.runs.run_config import make_config
+
+
+def _write(path, **arrays):
+    base = dict(targets=np.tile([0.1, 0.0, 0.3], (4, 1)), actions=np.zeros((4, 5)), rpe=np.zeros(4),
+                meta=np.asarray(json.dumps({})))
+    np.savez(path, **{k: v for k, v in dict(base, **arrays).items() if v is not None})
+    return str(path)
+
+
+def test_a_good_file_loads(tmp_path):
+    demos, meta = demonstrations.load(_write(tmp_path / "ok.npz"))
+    assert demos.size == 4 and demos.actions.shape == (4, 5) and meta == {}
+
+
+@pytest.mark.parametrize("arrays, message", [
+    (dict(actions=None), "lacks actions"),
+    (dict(actions=np.zeros((4, 4))), r"actions \(N, 5\)"),
+    (dict(rpe=np.zeros(3)), r"rpe \(N,\)"),
+    (dict(actions=np.full((4, 5), np.nan)), r"finite and in \[-1, 1\]"),
+    (dict(actions=np.full((4, 5), 1.5)), r"finite and in \[-1, 1\]"),
+    (dict(targets=np.full((4, 3), np.nan)), "targets must be finite"),
+    (dict(targets=np.zeros((4, 3))), "above the ground"),
+])
+def test_malformed_files_get_clear_errors(tmp_path, arrays, message):
+    with pytest.raises(ValueError, match=message):
+        demonstrations.load(_write(tmp_path / "bad.npz", **arrays))
+
+
+def test_missing_and_unreadable_files_get_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        demonstrations.load(str(tmp_path / "none.npz"))
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a demonstration file"):
+        demonstrations.load(str(tmp_path / "junk.npz"))
+
+
+def test_cloning_needs_demonstrations_and_a_sane_weight():
+    with pytest.raises(ValueError, match="set train.demonstrations"):
+        make_config("tiny", ["td3.bc_weight=1"])
+    with pytest.raises(ValueError, match="bc_weight must be a finite number >= 0"):
+        make_config("tiny", ["td3.bc_weight=-1", "train.demonstrations=x.npz"])
+    with pytest.raises(ValueError, match="bc_weight must be a finite number >= 0"):
+        make_config("tiny", ["td3.bc_weight=nan", "train.demonstrations=x.npz"])
+    assert make_config("tiny", ["td3.bc_weight=0"]).td3_hparams.bc_weight == 0.0
