@@ -52,3 +52,25 @@ def test_cloning_needs_demonstrations_and_a_sane_weight():
     with pytest.raises(ValueError, match="bc_weight must be a finite number >= 0"):
         make_config("tiny", ["td3.bc_weight=nan", "train.demonstrations=x.npz"])
     assert make_config("tiny", ["td3.bc_weight=0"]).td3_hparams.bc_weight == 0.0
+
+
+def test_consistency_separates_a_function_of_the_target_from_noise():
+    """bench/demo_consistency.py on hand-made files: actions that are a linear map of the target
+    have R² 1 and near-equal neighbours; actions drawn at random have R² near 0 and neighbours as
+    far apart as random pairs."""
+    import importlib.util
+    import os
+
+    spec = importlib.util.spec_from_file_location(
+        "demo_consistency", os.path.join(os.path.dirname(__file__), "..", "bench", "demo_consistency.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rng = np.random.default_rng(0)
+    targets = np.c_[rng.uniform(-0.5, 0.5, (400, 2)), rng.uniform(0.25, 0.5, 400)]
+    linear = np.tanh(targets @ rng.normal(size=(3, 5)))
+    smooth = module.consistency(targets, (targets - targets.mean(0)) @ rng.normal(size=(3, 5)) * 0.5, np.zeros(400))
+    assert min(smooth["linear_r2"]) > 0.999 and smooth["nearest_pair_sq_diff"] < 0.1 * smooth["random_pair_sq_diff"]
+    noise = module.consistency(targets, rng.uniform(-1, 1, (400, 5)), np.zeros(400))
+    assert max(noise["linear_r2"]) < 0.05
+    assert noise["nearest_pair_sq_diff"] == pytest.approx(noise["random_pair_sq_diff"], rel=0.2)
+    assert module.consistency(targets, linear, np.r_[np.zeros(10), np.ones(390)])["within_10"] == 10
