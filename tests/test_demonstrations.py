@@ -74,3 +74,10 @@ def test_consistency_separates_a_function_of_the_target_from_noise():
     assert max(noise["linear_r2"]) < 0.05
     assert noise["nearest_pair_sq_diff"] == pytest.approx(noise["random_pair_sq_diff"], rel=0.2)
     assert module.consistency(targets, linear, np.r_[np.zeros(10), np.ones(390)])["within_10"] == 10
+
+
+def test_targets_the_search_never_landed_are_left_out(tmp_path):
+    demos, _ = demonstrations.load(_write(tmp_path / "part.npz", rpe=np.array([0.1, np.inf, 0.2, np.nan])))
+    assert demos.size == 2
+    with pytest.raises(ValueError, match="no target was landed"):
+        demonstrations.load(_write(tmp_path / "none.npz", rpe=np.full(4, np.inf)))

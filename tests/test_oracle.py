@@ -99,3 +99,19 @@ def test_demonstrations_are_solved_on_training_targets_and_round_trip(rollout, t
     np.testing.assert_array_equal(np.asarray(demos.targets), t)
     np.testing.assert_array_equal(np.asarray(demos.actions), result["actions"].astype(np.float32))
     assert meta["episodes"] == 6 * ITERATIONS * POPULATION and meta["seed"] == 3
+
+
+def test_warm_start_is_never_worse_than_its_start_and_stays_near_it(rollout, grid_targets):
+    """CEM warm-started at given actions (a policy's) tries them first, so the best it reports is
+    at most their RPE; with a small std it refines them locally instead of searching the box."""
+    start = np.random.default_rng(1).uniform(-0.6, 0.6, (len(grid_targets), 5))
+    result = oracle.cem_oracle(rollout, grid_targets, jax.random.key(4), iterations=1, population=POPULATION,
+                               elites=ELITES, init_std=0.05, min_std=0.05, init_mean=start)
+    records = rollout(np.repeat(grid_targets, POPULATION, axis=0), np.repeat(start, POPULATION, axis=0)).records
+    valid = ~np.asarray(records.aborted | records.nonfinite)[::POPULATION]
+    start_rpe = metrics.rpe(np.asarray(records.c_end)[::POPULATION], grid_targets)
+    assert np.all(result["rpe"][valid] <= start_rpe[valid] + 1e-12)
+    found = np.isfinite(result["rpe"])  # a target all of whose candidates abort keeps no action
+    assert found.sum() >= 3 and np.all(np.abs(result["actions"][found] - start[found]) <= 0.05 * 5)  # within 5 sigma
+    with pytest.raises(ValueError, match="init_mean"):
+        oracle.cem_oracle(rollout, grid_targets, jax.random.key(0), init_mean=start[:2])

@@ -33,14 +33,17 @@ def _refit(candidates, distance, elites, min_std):
     return best.mean(axis=1), jnp.maximum(best.std(axis=1), min_std)
 
 
-def cem_oracle(rollout_fn, targets, key, iterations=10, population=64, elites=8, init_std=0.6, min_std=0.05):
+def cem_oracle(rollout_fn, targets, key, iterations=10, population=64, elites=8, init_std=0.6, min_std=0.05,
+               init_mean=None):
     """Best action found per target by CEM within iterations * population episodes each.
 
     rollout_fn(targets (B, 3), actions (B, 5)) -> Rollout is the jitted simulator with its
     parameters bound (e.g. ``partial(jax.jit(sim.rollout), params)``). Candidates are ranked by
     the landing distance ||c_end - target||, with aborted or non-finite jumps at +inf; since the
     RPE divides that distance by a per-target constant, the closest landing is also the lowest RPE.
-    The search starts from the centre of the action box (mean 0, std init_std).
+    The search starts from the centre of the action box (mean 0, std init_std), or, warm-started,
+    from ``init_mean`` (N, 5), e.g. a policy's own actions: then the first iteration's first
+    candidate of each target is ``init_mean`` itself, so the result is never worse than it.
 
     The loop over iterations is a Python loop around the caller's compiled rollout rather than a
     ``lax.fori_loop``: the batch shape is the same every iteration, so the rollout compiles once
@@ -60,14 +63,20 @@ def cem_oracle(rollout_fn, targets, key, iterations=10, population=64, elites=8,
         raise ValueError(f"need 1 <= elites <= population, got elites={elites}, population={population}")
     n = targets.shape[0]
     repeated = jnp.asarray(np.repeat(targets, population, axis=0))
-    mean = jnp.zeros((n, 5), dtype=repeated.dtype)
+    if init_mean is not None:
+        init_mean = np.asarray(init_mean, dtype=np.float64)
+        if init_mean.shape != (n, 5) or not np.all(np.isfinite(init_mean)):
+            raise ValueError(f"init_mean must be finite with shape ({n}, 5), got {init_mean.shape}")
+    mean = jnp.zeros((n, 5), dtype=repeated.dtype) if init_mean is None else jnp.asarray(np.clip(init_mean, -1, 1), repeated.dtype)
     std = jnp.full((n, 5), init_std, dtype=repeated.dtype)
     best_distance = np.full(n, np.inf)
     best_action = np.zeros((n, 5))
     best_c_end = np.full((n, 3), np.nan)
     history = []
-    for key_i in jax.random.split(key, iterations):
+    for i, key_i in enumerate(jax.random.split(key, iterations)):
         candidates = _sample(key_i, mean, std, population)
+        if i == 0 and init_mean is not None:
+            candidates = candidates.at[:, 0].set(mean)
         records = rollout_fn(repeated, candidates.reshape(n * population, 5)).records
         valid = ~(records.aborted | records.nonfinite) & jnp.isfinite(records.distance)
         distance = jnp.where(valid, records.distance, jnp.inf).reshape(n, population)

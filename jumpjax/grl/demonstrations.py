@@ -50,7 +50,8 @@ class Demonstrations:
 
 def load(path: str) -> tuple[Demonstrations, dict]:
     """A demonstration file (``solve``'s output) as ``Demonstrations`` and its metadata; a missing
-    or malformed file gets a ValueError that names the problem."""
+    or malformed file gets a ValueError that names the problem. Targets the search never landed
+    (non-finite ``rpe``: every candidate aborted) are left out; their action is no demonstration."""
     if not os.path.exists(path):
         raise ValueError(f"demonstration file {path} does not exist (make one with python -m jumpjax.grl.demonstrations)")
     try:
@@ -75,17 +76,24 @@ def load(path: str) -> tuple[Demonstrations, dict]:
         raise ValueError(f"{path}: targets must be finite and above the ground (z > 0)")
     if not np.all(np.isfinite(actions)) or np.abs(actions).max() > 1.0:
         raise ValueError(f"{path}: actions must be finite and in [-1, 1]")
+    landed = np.isfinite(rpe)
+    if not landed.any():
+        raise ValueError(f"{path}: no target was landed (every rpe is non-finite)")
+    targets, actions = targets[landed], actions[landed]
     return Demonstrations(targets=jnp.asarray(targets), actions=jnp.asarray(actions, jnp.float32)), meta
 
 
 def solve(rollout_fn, n_targets: int, seed: int, r_max: float, z_range, iterations: int = 4,
-          population: int = 32, group: int = 1024, progress=None) -> dict:
+          population: int = 32, group: int = 1024, progress=None, policy=None, init_std: float = 0.6) -> dict:
     """CEM solutions of ``n_targets`` training targets (r <= r_max, z in z_range), ``group`` targets
     per batched rollout of ``group * population`` jumps; returns targets, actions, rpe, c_end and
     the cost (``episodes`` and ``seconds``, compile included).
 
     rollout_fn(targets, actions) -> Rollout is the training simulator with its parameters bound,
-    as for ``oracle.cem_oracle``."""
+    as for ``oracle.cem_oracle``. With ``policy`` (targets (N, 3) -> actions (N, 5), e.g. a trained
+    ``Policy.act``) each search is warm-started at the policy's action with std ``init_std``:
+    demonstrations that improve on the policy near its own (smooth) map, instead of independent
+    searches that land anywhere on each target's 2-D family of solutions."""
     from jumpjax.evaluation import oracle
     from jumpjax.task.targets import sample_training_targets
 
@@ -99,8 +107,10 @@ def solve(rollout_fn, n_targets: int, seed: int, r_max: float, z_range, iteratio
         part = targets[lo:lo + group]
         if len(part) < group and n_targets > group:  # one batch shape: pad the last group with its first target
             part = np.concatenate([part, np.repeat(part[:1], group - len(part), axis=0)])
+        warm = None if policy is None else np.asarray(policy(part), np.float64)
         result = oracle.cem_oracle(rollout_fn, part, jax.random.fold_in(key, i), iterations=iterations,
-                                   population=population, elites=max(1, population // 8))
+                                   population=population, elites=max(1, population // 8), init_std=init_std,
+                                   init_mean=warm)
         parts.append({k: result[k][:min(group, n_targets - lo)] for k in ("actions", "c_end", "rpe")})
         if progress:
             progress(min(lo + group, n_targets), n_targets)
@@ -124,13 +134,27 @@ def main(argv=None):
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--population", type=int, default=32)
     parser.add_argument("--group", type=int, default=1024, help="targets per batched rollout")
+    parser.add_argument("--from-run", default=None, metavar="RUN_DIR",
+                        help="warm-start every search at this run's policy (its simulator and cylinder are used)")
+    parser.add_argument("--agent", type=int, default=0, help="the agent of --from-run")
+    parser.add_argument("--init-std", type=float, default=None, help="the search's initial std (default 0.6; 0.2 warm-started)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     from jumpjax.runs.run_config import make_config, to_dict
 
-    cfg = make_config(args.preset, args.overrides, backend=jax.default_backend())
-    if cfg.sim.float64:
-        jax.config.update("jax_enable_x64", True)
+    policy = None
+    if args.from_run:
+        from jumpjax.evaluation.policy import Policy
+        from jumpjax.runs.run_dir import RunDir
+
+        run = RunDir(args.from_run)
+        if run.cfg.sim.float64:
+            jax.config.update("jax_enable_x64", True)
+        cfg, policy = run.agent_config(args.agent), Policy.load(run, agent=args.agent)
+    else:
+        cfg = make_config(args.preset, args.overrides, backend=jax.default_backend())
+        if cfg.sim.float64:
+            jax.config.update("jax_enable_x64", True)
     from jumpjax.jump.simulator import Simulator
     from jumpjax.grl.experiment import environment
     from jumpjax.task import metrics
@@ -140,9 +164,11 @@ def main(argv=None):
     rollout = functools.partial(jax.jit(sim.rollout), cfg.sim_params)
     result = solve(rollout, args.targets, args.seed, tp.target_r_max, tp.target_z_range,
                    args.iterations, args.population, args.group,
-                   progress=lambda done, total: print(f"solved {done}/{total} targets", flush=True))
+                   progress=lambda done, total: print(f"solved {done}/{total} targets", flush=True),
+                   policy=None if policy is None else policy.act,
+                   init_std=args.init_std if args.init_std is not None else (0.2 if policy else 0.6))
     meta = dict(preset=args.preset, overrides=args.overrides, seed=args.seed, iterations=args.iterations,
-                population=args.population, sim=to_dict(cfg)["sim"], environment=environment())
+                population=args.population, from_run=args.from_run, agent=args.agent, sim=to_dict(cfg)["sim"], environment=environment())
     save(args.out, result, meta)
     rpe = result["rpe"]
     print(json.dumps(dict(targets=args.targets, episodes=result["episodes"], seconds=round(result["seconds"], 1),
