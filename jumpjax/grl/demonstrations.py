@@ -87,7 +87,7 @@ def solve(rollout_fn, n_targets: int, seed: int, r_max: float, z_range, iteratio
           population: int = 32, group: int = 1024, progress=None, policy=None, init_std: float = 0.6) -> dict:
     """CEM solutions of ``n_targets`` training targets (r <= r_max, z in z_range), ``group`` targets
     per batched rollout of ``group * population`` jumps; returns targets, actions, rpe, c_end and
-    the cost (``episodes`` and ``seconds``, compile included).
+    the cost (``episodes``, every jump simulated, and ``seconds``, compile included).
 
     rollout_fn(targets, actions) -> Rollout is the training simulator with its parameters bound,
     as for ``oracle.cem_oracle``. With ``policy`` (targets (N, 3) -> actions (N, 5), e.g. a trained
@@ -115,7 +115,8 @@ def solve(rollout_fn, n_targets: int, seed: int, r_max: float, z_range, iteratio
         if progress:
             progress(min(lo + group, n_targets), n_targets)
     out = {k: np.concatenate([p[k] for p in parts]) for k in ("actions", "c_end", "rpe")}
-    return dict(targets=targets, **out, episodes=n_targets * iterations * population,
+    searched = len(parts) * group if n_targets > group else n_targets  # the padded last group counts too
+    return dict(targets=targets, **out, episodes=searched * iterations * population,
                 seconds=time.perf_counter() - start)
 
 
