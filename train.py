@@ -133,6 +133,10 @@ def main(argv=None):
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"run directory: {experiment.run_dir}")
+    if experiment.demos is not None:
+        meta = experiment.demo_meta
+        print(f"demonstrations: {experiment.demos.size} targets, cloned with td3.bc_weight; solving them cost "
+              f"{meta.get('episodes', '?')} episodes and {meta.get('seconds', float('nan')):.0f} s")
     result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
     evaluation = (f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
                   if result["eval_compiled_in_background"] else f"the evaluation's {result['eval_compile_s']:.1f} s of it")
