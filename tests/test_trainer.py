@@ -99,11 +99,11 @@ def test_pool_chunk_stops_at_exact_counts_and_holds_the_warm_up(tmp_path):
     experiment = Experiment.create(cfg, str(tmp_path / "chunks"), [0], sweep_grid([]))
     state = experiment.initial_state()
     chunk, _ = experiment._programs(state)
-    state, sums = chunk(state, experiment.hparams, np.int32(48))
+    state, sums = chunk(state, experiment.hparams, np.int32(48), experiment.demos)
     assert int(state.episodes[0]) == 48 and int(sums["harvested"][0]) == 48
     assert int(state.started[0]) == 48  # 24 slots, but episode 48 waits for the warm-up to end
     assert int(state.buffer.size[0]) == 48 and int(sums["updates"][0]) == 0
-    state, sums = chunk(state, experiment.hparams, np.int32(55))
+    state, sums = chunk(state, experiment.hparams, np.int32(55), experiment.demos)
     assert int(state.episodes[0]) == 55 and int(state.buffer.size[0]) == 55 and int(sums["updates"][0]) == 7
     assert int(state.started[0]) >= 55
     rewards = np.asarray(state.buffer.data["reward"][0, :55])
