@@ -42,10 +42,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("file")
     args = parser.parse_args()
-    demos, _ = demonstrations.load(args.file)
-    with np.load(args.file) as data:
-        rpe = np.asarray(data["rpe"])
-    print(json.dumps(consistency(np.asarray(demos.targets), np.asarray(demos.actions, np.float64), rpe)))
+    demonstrations.load(args.file)  # a malformed file gets its clear error
+    with np.load(args.file) as data:  # every row: load() leaves out the unlanded ones, which have no rpe to filter on
+        targets, actions, rpe = (np.asarray(data[k], np.float64) for k in ("targets", "actions", "rpe"))
+    print(json.dumps(consistency(targets, actions, rpe)))
 
 
 if __name__ == "__main__":

@@ -76,6 +76,25 @@ def test_consistency_separates_a_function_of_the_target_from_noise():
     assert module.consistency(targets, linear, np.r_[np.zeros(10), np.ones(390)])["within_10"] == 10
 
 
+def test_consistency_script_reads_a_file_with_unlanded_targets(tmp_path, capsys, monkeypatch):
+    """The script pairs every row's rpe with its own target, also where the search never landed."""
+    import importlib.util
+    import os
+
+    spec = importlib.util.spec_from_file_location(
+        "demo_consistency", os.path.join(os.path.dirname(__file__), "..", "bench", "demo_consistency.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rng = np.random.default_rng(1)
+    targets = np.c_[rng.uniform(-0.5, 0.5, (6, 2)), rng.uniform(0.25, 0.5, 6)]
+    path = _write(tmp_path / "part.npz", targets=targets, actions=np.zeros((6, 5)),
+                  rpe=np.array([0.0, np.inf, 0.05, 0.0, 0.5, 0.01]))
+    monkeypatch.setattr("sys.argv", ["demo_consistency.py", path])
+    module.main()
+    out = json.loads(capsys.readouterr().out)
+    assert out["demonstrations"] == 6 and out["within_10"] == 4
+
+
 def test_targets_the_search_never_landed_are_left_out(tmp_path):
     demos, _ = demonstrations.load(_write(tmp_path / "part.npz", rpe=np.array([0.1, np.inf, 0.2, np.nan])))
     assert demos.size == 2

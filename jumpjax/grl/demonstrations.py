@@ -43,7 +43,7 @@ class Demonstrations:
 
     def sample(self, key, n: int, observe):
         """A behaviour-cloning batch: ``obs`` (n, 6) of the targets seen from c0 and their ``action``."""
-        index = jax.random.randint(key, (n,), 0, self.targets.shape[0])
+        index = jax.random.randint(key, (n,), 0, self.size)
         targets = self.targets[index]
         return dict(obs=observe.at_start(targets), action=self.actions[index].astype(jnp.float32))
 
@@ -143,19 +143,15 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from jumpjax.runs.run_config import make_config, to_dict
 
-    policy = None
-    if args.from_run:
-        from jumpjax.evaluation.policy import Policy
-        from jumpjax.runs.run_dir import RunDir
+    from jumpjax.runs.run_dir import RunDir
 
-        run = RunDir(args.from_run)
-        if run.cfg.sim.float64:
-            jax.config.update("jax_enable_x64", True)
-        cfg, policy = run.agent_config(args.agent), Policy.load(run, agent=args.agent)
-    else:
-        cfg = make_config(args.preset, args.overrides, backend=jax.default_backend())
-        if cfg.sim.float64:
-            jax.config.update("jax_enable_x64", True)
+    run = RunDir(args.from_run) if args.from_run else None
+    cfg = run.agent_config(args.agent) if run else make_config(args.preset, args.overrides, backend=jax.default_backend())
+    if cfg.sim.float64:  # before any array is made: the policy's parameters and the simulator follow it
+        jax.config.update("jax_enable_x64", True)
+    from jumpjax.evaluation.policy import Policy
+
+    policy = Policy.load(run, agent=args.agent) if run else None
     from jumpjax.jump.simulator import Simulator
     from jumpjax.grl.experiment import environment
     from jumpjax.task import metrics

@@ -127,8 +127,7 @@ class Experiment:
         if not self.cfg.train.demonstrations:
             return None, None
         copy = os.path.join(self.run_dir, self.DEMONSTRATIONS)
-        demos, meta = demonstrations.load(copy if os.path.exists(copy) else self.cfg.train.demonstrations)
-        return demos.replace(targets=demos.targets.astype(jnp.result_type(float))), meta
+        return demonstrations.load(copy if os.path.exists(copy) else self.cfg.train.demonstrations)
 
     def _mesh(self, n_agents: int):
         devices = jax.devices()

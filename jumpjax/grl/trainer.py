@@ -213,9 +213,8 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
 def demo_gap(actor_params, demos: Demonstrations, cfg: RunConfig):
     """Mean squared distance of the actor's actions from the demonstrated ones, over (at most) the
     first 256 demonstrations: how closely the policy follows the oracle on its targets."""
-    head = Demonstrations(targets=demos.targets[:256], actions=demos.actions[:256])
-    actions = greedy_actions(Observation.of(cfg), cfg.td3, actor_params, head.targets)
-    return jnp.mean((actions - head.actions) ** 2)
+    actions = greedy_actions(Observation.of(cfg), cfg.td3, actor_params, demos.targets[:256])
+    return jnp.mean((actions - demos.actions[:256]) ** 2)
 
 
 def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end,
