@@ -54,10 +54,8 @@ def test_cloning_needs_demonstrations_and_a_sane_weight():
     assert make_config("tiny", ["td3.bc_weight=0"]).td3_hparams.bc_weight == 0.0
 
 
-def test_consistency_separates_a_function_of_the_target_from_noise():
-    """bench/demo_consistency.py on hand-made files: actions that are a linear map of the target
-    have R² 1 and near-equal neighbours; actions drawn at random have R² near 0 and neighbours as
-    far apart as random pairs."""
+def _consistency_script():
+    """bench/demo_consistency.py as a module."""
     import importlib.util
     import os
 
@@ -65,6 +63,14 @@ def test_consistency_separates_a_function_of_the_target_from_noise():
         "demo_consistency", os.path.join(os.path.dirname(__file__), "..", "bench", "demo_consistency.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def test_consistency_separates_a_function_of_the_target_from_noise():
+    """bench/demo_consistency.py on hand-made files: actions that are a linear map of the target
+    have R² 1 and near-equal neighbours; actions drawn at random have R² near 0 and neighbours as
+    far apart as random pairs."""
+    module = _consistency_script()
     rng = np.random.default_rng(0)
     targets = np.c_[rng.uniform(-0.5, 0.5, (400, 2)), rng.uniform(0.25, 0.5, 400)]
     linear = np.tanh(targets @ rng.normal(size=(3, 5)))
@@ -78,13 +84,7 @@ def test_consistency_separates_a_function_of_the_target_from_noise():
 
 def test_consistency_script_reads_a_file_with_unlanded_targets(tmp_path, capsys, monkeypatch):
     """The script pairs every row's rpe with its own target, also where the search never landed."""
-    import importlib.util
-    import os
-
-    spec = importlib.util.spec_from_file_location(
-        "demo_consistency", os.path.join(os.path.dirname(__file__), "..", "bench", "demo_consistency.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _consistency_script()
     rng = np.random.default_rng(1)
     targets = np.c_[rng.uniform(-0.5, 0.5, (6, 2)), rng.uniform(0.25, 0.5, 6)]
     path = _write(tmp_path / "part.npz", targets=targets, actions=np.zeros((6, 5)),
