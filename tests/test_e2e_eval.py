@@ -108,3 +108,25 @@ def test_comparison_table_and_figure(tmp_path):
     _fake_run(tmp_path / "none", {"train": {}}, [dict(episodes=1, wall_s=1.0, eval_n_feasible="")])
     with pytest.raises(ValueError, match="no evaluation rows"):
         compare.load_curve(str(tmp_path / "none"))
+
+
+def test_comparison_reads_checkpoint_evaluations_of_eval_all(tmp_path):
+    """RUN:SUMMARY takes the metrics from eval.py --all and each step's clock from metrics.csv."""
+    from jumpjax.e2e import compare
+
+    _fake_run(tmp_path / "td3", {"method": "e2e", "train": {"algo": "td3"}},
+              [dict(env_steps=5000, wall_s=3.0, episodes=40, eval_n_feasible=""),
+               dict(env_steps=10000, wall_s=6.5, episodes=90, eval_n_feasible="")])
+    summary = [dict(step=10000, agent=0, front_mean_rpe=80.0, back_mean_rpe=90.5, n_feasible=3),
+               dict(step=10000, agent=1, front_mean_rpe=1.0, back_mean_rpe=1.0, n_feasible=700),
+               dict(step=5000, agent=0, front_mean_rpe=150.0, back_mean_rpe=160.0, n_feasible=0)]
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    curve = compare.load_curve(str(tmp_path / "td3"), evals=str(tmp_path / "summary.json"))
+    np.testing.assert_array_equal(curve["env_steps"], [5000, 10000])  # sorted by step, agent 0 only
+    np.testing.assert_array_equal(curve["eval_n_feasible"], [0, 3])
+    np.testing.assert_array_equal(curve["wall_s"], [3.0, 6.5])
+    np.testing.assert_array_equal(curve["episodes"], [40, 90])
+    assert "| E2E-TD3 | 10,000 | 90 | 6 | 3 | 80.0 | 90.5 |" in compare.markdown([curve])
+    (tmp_path / "other.json").write_text(json.dumps([dict(summary[0], step=7000)]))
+    with pytest.raises(ValueError, match=r"no row .* step\(s\) \[7000\]"):
+        compare.load_curve(str(tmp_path / "td3"), evals=str(tmp_path / "other.json"))

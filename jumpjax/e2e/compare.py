@@ -30,20 +30,41 @@ def label_of(run_dir: str) -> str:
     return "GRL"
 
 
-def load_curve(run_dir: str, label: str | None = None) -> dict:
-    """The evaluation rows of agent 0: every axis and metric as float arrays."""
+def load_curve(run_dir: str, label: str | None = None, evals: str | None = None) -> dict:
+    """The evaluation rows of agent 0: every axis and metric as float arrays.
+
+    ``evals``: instead of the in-training evaluations, the ``summary.json`` of ``eval.py RUN --all``
+    (every kept checkpoint on the same targets, e.g. the grid); each checkpoint's episodes and
+    wall clock come from the ``metrics.csv`` row logged at its step.
+    """
     path = os.path.join(run_dir, "agent_000", "metrics.csv")
     if not os.path.exists(path):
         raise FileNotFoundError(f"{path} not found: not a trained run directory")
     with open(path) as f:
-        rows = [r for r in csv.DictReader(f) if r.get("eval_n_feasible", "") != ""]
+        rows = list(csv.DictReader(f))
+    step_key = "env_steps" if rows and "env_steps" in rows[0] else "episodes"
+    label = label or label_of(run_dir)
+    if evals is not None:
+        with open(evals) as f:
+            summary = sorted((e for e in json.load(f) if e.get("agent", 0) == 0), key=lambda e: e["step"])
+        if not summary:
+            raise ValueError(f"{evals} holds no evaluation of agent 0")
+        by_step = {int(float(r[step_key])): r for r in rows}
+        missing = [e["step"] for e in summary if int(e["step"]) not in by_step]
+        if missing:
+            raise ValueError(f"{evals}: no row of {path} was logged at step(s) {missing}: not this run's evaluations")
+        logged = [by_step[int(e["step"])] for e in summary]
+        curve = {name: np.array([float(e[name.removeprefix("eval_")]) for e in summary]) for name, _ in METRICS}
+        curve.update(episodes=np.array([float(r["episodes"]) for r in logged]),
+                     wall_s=np.array([float(r["wall_s"]) for r in logged]),
+                     env_steps=np.array([float(e["step"]) for e in summary]))
+        return dict(curve, label=label, run_dir=run_dir)
+    rows = [r for r in rows if r.get("eval_n_feasible", "") != ""]
     if not rows:
         raise ValueError(f"{path} has no evaluation rows (train.eval_every 0?)")
-    label = label or label_of(run_dir)
     column = lambda name: np.array([float(r[name]) for r in rows])
     curve = {name: column(name) for name, _ in METRICS}
-    curve.update(episodes=column("episodes"), wall_s=column("wall_s"),
-                 env_steps=column("env_steps") if "env_steps" in rows[0] else column("episodes"))
+    curve.update(episodes=column("episodes"), wall_s=column("wall_s"), env_steps=column(step_key))
     return dict(curve, label=label, run_dir=run_dir)
 
 
