@@ -286,6 +286,25 @@ def test_sharded_seeds_equal_the_single_device_run(tmp_path):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)
 
 
+def test_one_agent_program_matches_agent_0_of_two_to_round_off(tmp_path):
+    """Batch equals unbatched, in the accurate float64 mode: the 48 warm-up jumps of seed 0 alone
+    and of seed 0 beside seed 1 are the same (target, action) pairs and land to round-off (a
+    one-agent program compiles with other round-off, so over a long run the two diverge)."""
+    one, _ = _run(tmp_path, "one", seeds=(0,), stop_after=48)
+    two, _ = _run(tmp_path, "two", seeds=(0, 1), stop_after=48)
+
+    def jumps(experiment):
+        data = {k: np.asarray(v[0, :48], np.float64) for k, v in experiment.state.buffer.data.items()}
+        order = np.lexsort(np.concatenate([data["obs"], data["action"]], 1).T)
+        return {k: v[order] for k, v in data.items()}
+
+    a, b = jumps(one), jumps(two)
+    np.testing.assert_array_equal(a["obs"], b["obs"])
+    np.testing.assert_array_equal(a["action"], b["action"])
+    np.testing.assert_allclose(a["reward"], b["reward"], rtol=1e-9, atol=1e-9)
+    assert np.ptp(a["reward"]) > 1.0  # 48 different jumps, not one repeated
+
+
 def test_short_run_learns_over_the_random_policy(tmp_path):
     """A real learning signal at CI size: after 1,500 episodes the deterministic policy earns, on
     120 held-out training-cylinder targets (the run's own evaluation), more than twice the mean
