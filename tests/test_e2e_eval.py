@@ -130,3 +130,28 @@ def test_comparison_reads_checkpoint_evaluations_of_eval_all(tmp_path):
     (tmp_path / "other.json").write_text(json.dumps([dict(summary[0], step=7000)]))
     with pytest.raises(ValueError, match=r"no row .* step\(s\) \[7000\]"):
         compare.load_curve(str(tmp_path / "td3"), evals=str(tmp_path / "other.json"))
+
+
+def test_comparison_reads_grl_reports_and_one_engine(tmp_path):
+    """eval.py --all writes GRL's summary.json as a report with nested summaries, and with
+    --engine both a row per engine: the curve takes agent 0's MJX rows, one per step."""
+    from jumpjax.e2e import compare
+
+    _fake_run(tmp_path / "grl", {"train": {"episodes": 2000}},
+              [dict(episodes=1000, wall_s=10.0, eval_n_feasible=""), dict(episodes=2000, wall_s=20.0, eval_n_feasible="")])
+    metrics = lambda n, f, b: dict(front_mean_rpe=f, back_mean_rpe=b, n_feasible=n)
+    report = dict(run_dir="x", evaluations=[
+        dict(step=2000, agent=0, engine="mujoco", summary=metrics(9, 9.0, 9.0)),
+        dict(step=2000, agent=0, engine="mjx", summary=metrics(250, 20.5, 25.25)),
+        dict(step=1000, agent=0, engine="mjx", summary=metrics(100, 40.0, 45.0))])
+    (tmp_path / "report.json").write_text(json.dumps(report))
+    curve = compare.load_curve(str(tmp_path / "grl"), evals=str(tmp_path / "report.json"))
+    np.testing.assert_array_equal(curve["env_steps"], [1000, 2000])
+    np.testing.assert_array_equal(curve["eval_n_feasible"], [100, 250])
+    np.testing.assert_array_equal(curve["wall_s"], [10.0, 20.0])
+    (tmp_path / "c_only.json").write_text(json.dumps([dict(step=1000, agent=0, engine="mujoco", **metrics(7, 1.0, 2.0))]))
+    np.testing.assert_array_equal(
+        compare.load_curve(str(tmp_path / "grl"), evals=str(tmp_path / "c_only.json"))["eval_n_feasible"], [7])
+    (tmp_path / "bad.json").write_text(json.dumps({"step": 1}))
+    with pytest.raises(ValueError, match="not the summary.json"):
+        compare.load_curve(str(tmp_path / "grl"), evals=str(tmp_path / "bad.json"))

@@ -45,10 +45,7 @@ def load_curve(run_dir: str, label: str | None = None, evals: str | None = None)
     step_key = "env_steps" if rows and "env_steps" in rows[0] else "episodes"
     label = label or label_of(run_dir)
     if evals is not None:
-        with open(evals) as f:
-            summary = sorted((e for e in json.load(f) if e.get("agent", 0) == 0), key=lambda e: e["step"])
-        if not summary:
-            raise ValueError(f"{evals} holds no evaluation of agent 0")
+        summary = _checkpoint_evaluations(evals)
         by_step = {int(float(r[step_key])): r for r in rows}
         missing = [e["step"] for e in summary if int(e["step"]) not in by_step]
         if missing:
@@ -66,6 +63,25 @@ def load_curve(run_dir: str, label: str | None = None, evals: str | None = None)
     curve = {name: column(name) for name, _ in METRICS}
     curve.update(episodes=column("episodes"), wall_s=column("wall_s"), env_steps=column(step_key))
     return dict(curve, label=label, run_dir=run_dir)
+
+
+def _checkpoint_evaluations(path: str) -> list[dict]:
+    """Agent 0's evaluations in an ``eval.py --all`` summary.json, one engine (MJX where it ran),
+    sorted by step, each a flat dict. GRL's file is a report (``{"evaluations": [{..., "summary":
+    {metrics}}]}``), E2E's a list of flat rows."""
+    with open(path) as f:
+        data = json.load(f)
+    rows = ([dict(e, **e["summary"]) for e in data["evaluations"]] if isinstance(data, dict) and "evaluations" in data
+            else data)
+    if not isinstance(rows, list) or not all(isinstance(e, dict) and "step" in e for e in rows):
+        raise ValueError(f"{path} is not the summary.json of `eval.py RUN --all`")
+    rows = [e for e in rows if e.get("agent", 0) == 0]
+    engines = {e.get("engine", "mjx") for e in rows}
+    engine = "mjx" if "mjx" in engines else min(engines, default=None)
+    rows = sorted((e for e in rows if e.get("engine", "mjx") == engine), key=lambda e: e["step"])
+    if not rows:
+        raise ValueError(f"{path} holds no evaluation of agent 0")
+    return rows
 
 
 def markdown(curves: list[dict], device: str = "") -> str:
