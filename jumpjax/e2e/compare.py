@@ -101,6 +101,7 @@ def figure(curves: list[dict], path: str) -> str:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, axes = plt.subplots(len(METRICS), len(AXES), figsize=(13, 9), squeeze=False)
     for i, (metric, metric_label) in enumerate(METRICS):
@@ -109,6 +110,7 @@ def figure(curves: list[dict], path: str) -> str:
             for c in curves:
                 ax.plot(np.maximum(c[axis], 1), c[metric], marker="o", ms=3, label=c["label"])
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # decades only: no overlapping labels
             ax.set_xlabel(axis_label)
             ax.set_ylabel(metric_label)
             ax.grid(alpha=0.3)
