@@ -21,7 +21,7 @@ def parse_args(argv=None):
     parser.add_argument("--method", choices=("grl", "e2e"), default="grl",
                         help="grl (default) or e2e: the end-to-end baseline (reference §7)")
     parser.add_argument("--algo", choices=("td3", "ppo"), default=None, help="E2E trainer (default: the preset's, td3)")
-    parser.add_argument("--preset", default="quick", help="paper, quick or tiny (default quick); E2E: e2e, e2e_quick, e2e_tiny")
+    parser.add_argument("--preset", default="quick", help="paper, fast, best, dr, quick or tiny (default quick); E2E: e2e, e2e_quick, e2e_tiny")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                         help="override a config field, e.g. --set td3.lr=3e-4 (repeatable)")
     parser.add_argument("--seeds", type=int, default=1, help="independent agents per sweep combination")

@@ -289,3 +289,27 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
         make_config("tiny", ["train.target_z_range=0.5,0.25"])
     with pytest.raises(ValueError, match="target_r_max must be > 0"):
         make_config("tiny", ["train.target_r_max=0"])
+
+
+def test_best_preset_is_fast_with_four_updates_per_episode_and_trains_on_the_tiny_budget(tmp_path):
+    """``best`` differs from ``fast`` in updates_per_episode alone (on either backend), and a tiny-budget
+    run of it makes 4 gradient steps per episode beyond the warm-up: 4 x (144 - 48) = 384."""
+    import csv
+
+    from jumpjax.grl.experiment import Experiment
+    from jumpjax.runs.run_config import PRESETS, apply_overrides, sweep_grid
+
+    for backend in ("cpu", "gpu"):
+        best, fast = to_dict(make_config("best", backend=backend)), to_dict(make_config("fast", backend=backend))
+        assert best["train"].pop("updates_per_episode") == 4.0 and fast["train"].pop("updates_per_episode") == 1.0
+        assert best == fast
+    assert make_config("best", backend="gpu").train.batch_jumps == 5000
+    cfg = apply_overrides(make_config("best"), {k: v for k, v in PRESETS["tiny"].items()})
+    assert (cfg.train.updates_per_episode, cfg.train.episodes, cfg.train.random_episodes) == (4.0, 144, 48)
+    experiment = Experiment.create(cfg, str(tmp_path / "best"), [0], sweep_grid([]))
+    experiment.train(progress=False)
+    with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert int(rows[-1]["episodes"]) == 144
+    assert sum(int(r["updates"]) for r in rows) == 4 * (144 - 48)
+    assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)

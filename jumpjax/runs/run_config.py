@@ -110,6 +110,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # the reference settings, trained in the fast simulator mode (float32, Newton 3, line search 1)
     "fast": FAST_SIM,
+    # "fast" with 4 gradient steps per episode: the one change that the CPU study found helping on
+    # held-out targets (quick preset, 12k episodes, 4 seeds: 121 +- 25 of random:500:1 within 10 %
+    # against 98 +- 16, and 90 +- 30 of 500 wide held-out targets against 57 +- 13; mean RPE unchanged;
+    # BENCHMARKS.md "The updates4 cell"). Provisional: its 100k-episode GPU check has not run.
+    "best": {**FAST_SIM, "train.updates_per_episode": 4.0},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
@@ -273,7 +278,7 @@ def make_config(preset: str = "paper", overrides: list[str] = (), backend: str =
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
     defaults = {k: v for k, v in BACKEND_DEFAULTS.get(backend, {}).items()
-                if preset in ("paper", "fast", "dr") and k not in PRESETS[preset]}
+                if preset in ("paper", "fast", "best", "dr") and k not in PRESETS[preset]}
     cfg = apply_overrides(RunConfig(), {**defaults, **PRESETS[preset]})
     return apply_overrides(cfg, list(overrides))
 
