@@ -110,11 +110,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # the reference settings, trained in the fast simulator mode (float32, Newton 3, line search 1)
     "fast": FAST_SIM,
-    # "fast" with 4 gradient steps per episode: the one change that the CPU study found helping on
-    # held-out targets (quick preset, 12k episodes, 4 seeds: 121 +- 25 of random:500:1 within 10 %
-    # against 98 +- 16, and 90 +- 30 of 500 wide held-out targets against 57 +- 13; mean RPE unchanged;
-    # BENCHMARKS.md "The updates4 cell"). Provisional: its 100k-episode GPU check has not run.
-    "best": {**FAST_SIM, "train.updates_per_episode": 4.0},
+    # "fast" with the exploration std decaying linearly from 0.4 to 0.1 over the 100k run's learned
+    # episodes (100,000 - 1,280 warm-up): the best cell of the CPU study on held-out targets (quick
+    # preset, 12k episodes, 4 seeds each: 148 +- 13 of random:500:1 within 10 % against 98 +- 16 for
+    # the reference and 121 +- 25 for 4 updates per episode; BENCHMARKS.md "The noise_decay and updates4
+    # cells"). Provisional: its 100k-episode GPU check has not run.
+    "best": {**FAST_SIM, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": 98_720.0},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
