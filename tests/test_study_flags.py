@@ -291,16 +291,10 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
         make_config("tiny", ["train.target_r_max=0"])
 
 
-def test_best_preset_is_fast_with_the_noise_decaying_over_the_run_and_trains_on_the_tiny_budget(tmp_path):
+def test_best_preset_is_fast_with_the_noise_decaying_over_the_run():
     """``best`` differs from ``fast`` in the exploration schedule alone (on either backend): 0.4 -> 0.1
-    over the 100k run's 98,720 learned episodes. A tiny-budget run of it trains to the end with one
-    update per learned episode and finite losses, and records the schedule."""
-    import csv
-    import json
-
-    from jumpjax.grl.experiment import Experiment
-    from jumpjax.runs.run_config import PRESETS, apply_overrides, sweep_grid
-
+    over the 100k run's 98,720 learned episodes. Both fields are traced, so ``best`` compiles to
+    ``fast``'s program (its run: tests/test_trainer.py::test_best_preset_trains_in_the_learning_tests_program)."""
     for backend in ("cpu", "gpu"):
         best, fast = to_dict(make_config("best", backend=backend)), to_dict(make_config("fast", backend=backend))
         assert (best["td3_hparams"].pop("expl_noise_final"), best["td3_hparams"].pop("expl_noise_decay")) == (0.1, 98_720.0)
@@ -308,13 +302,3 @@ def test_best_preset_is_fast_with_the_noise_decaying_over_the_run_and_trains_on_
         assert best == fast
     cfg = make_config("best")
     assert cfg.train.episodes - cfg.train.random_episodes == 98_720 and cfg.td3_hparams.expl_noise == 0.4
-    cfg = apply_overrides(cfg, {k: v for k, v in PRESETS["tiny"].items()})
-    experiment = Experiment.create(cfg, str(tmp_path / "best"), [0], sweep_grid([]))
-    experiment.train(progress=False)
-    with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:
-        rows = list(csv.DictReader(f))
-    assert int(rows[-1]["episodes"]) == 144
-    assert sum(int(r["updates"]) for r in rows) == 144 - 48
-    assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
-    saved = json.load(open(tmp_path / "best" / "config.json"))["td3_hparams"]
-    assert (saved["expl_noise"], saved["expl_noise_final"], saved["expl_noise_decay"]) == (0.4, 0.1, 98_720.0)

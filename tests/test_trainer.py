@@ -305,14 +305,16 @@ def test_one_agent_program_matches_agent_0_of_two_to_round_off(tmp_path):
     assert np.ptp(a["reward"]) > 1.0  # 48 different jumps, not one repeated
 
 
+LEARN_OVERRIDES = ["train.episodes=1500", "train.batch_jumps=250", "train.chunk_episodes=500", "train.eval_every=1500",
+                   "train.random_episodes=500", "td3.hidden=64", "td3.lr=1e-3", "train.checkpoint_episodes=1500",
+                   "train.eval_targets=random:120:123", "train.eval_accurate=false"]
+
+
 def test_short_run_learns_over_the_random_policy(tmp_path):
     """A real learning signal at CI size: after 1,500 episodes the deterministic policy earns, on
     120 held-out training-cylinder targets (the run's own evaluation), more than twice the mean
     reward of the 500 uniform-random warm-up jumps that the buffer holds."""
-    experiment, result = _run(tmp_path, "learn", preset="quick", overrides=[
-        "train.episodes=1500", "train.batch_jumps=250", "train.chunk_episodes=500", "train.eval_every=1500",
-        "train.random_episodes=500", "td3.hidden=64", "td3.lr=1e-3", "train.checkpoint_episodes=1500",
-        "train.eval_targets=random:120:123", "train.eval_accurate=false"])
+    experiment, result = _run(tmp_path, "learn", preset="quick", overrides=LEARN_OVERRIDES)
     buffer = experiment.state.buffer
     assert int(buffer.size[0]) == 1500
     # the warm-up episodes come first in the buffer (no learned episode starts before they end)
@@ -338,3 +340,21 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
     bad = lambda: f.lower(jax.ShapeDtypeStruct((2, 3), jnp.float32), jax.ShapeDtypeStruct((4, 4), jnp.float32)).compile()
     with pytest.raises(TypeError, match="dot_general"):
         _Compiling(bad, background=background)(x, y)  # at the call in the background, at once otherwise
+
+
+def test_best_preset_trains_in_the_learning_tests_program(tmp_path):
+    """The ``best`` preset on a small budget: with the quick preset's static settings and the learning
+    test's overrides it shares that test's compiled program (its schedule is traced), trains 1,000
+    episodes with one update per learned episode and finite losses, and records its schedule."""
+    from jumpjax.runs.run_config import PRESETS, apply_overrides
+
+    cfg = apply_overrides(apply_overrides(make_config("best"), PRESETS["quick"]), LEARN_OVERRIDES)
+    experiment = Experiment.create(cfg, str(tmp_path / "best"), [0], sweep_grid([]))
+    experiment.train(stop_after=1000, progress=False)
+    with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert int(rows[-1]["episodes"]) == 1000
+    assert sum(int(r["updates"]) for r in rows) == 1000 - 500
+    assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
+    saved = json.load(open(tmp_path / "best" / "config.json"))["td3_hparams"]
+    assert (saved["expl_noise"], saved["expl_noise_final"], saved["expl_noise_decay"]) == (0.4, 0.1, 98_720.0)
