@@ -30,7 +30,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-RUN = "run"  # an override value resolved to the run's learned episodes (episodes - warm-up)
+RUN = "run"  # = jumpjax.runs.run_config.RUN (imported late, see _train): the run's learned episodes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,9 +132,10 @@ def _override_strings(overrides: dict) -> list[str]:
 
 
 def _resolve_run(overrides: dict, cfg) -> dict:
-    """Replaces the ``RUN`` token by the run's learned episodes."""
-    learned = float(max(cfg.train.episodes - cfg.train.random_episodes, 1))
-    return {k: (learned if v == RUN else v) for k, v in overrides.items()}
+    """Replaces the ``RUN`` token (of a traced cell) by the run's learned episodes, as make_config does."""
+    from jumpjax.runs.run_config import learned_episodes
+
+    return {k: (learned_episodes(cfg) if v == RUN else v) for k, v in overrides.items()}
 
 
 # ---- running ------------------------------------------------------------------------------

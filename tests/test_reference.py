@@ -40,7 +40,8 @@ def test_reference_constants_reach_a_paper_run():
     assert s.timeout == 2.0 and list(s.c0) == C0 and s.platform_size == (0.10, 0.10, 0.01)
     assert (t.hidden, t.critic, t.batch_size, t.policy_delay) == (256, "single", 256, 2)
     assert (h.actor_lr, h.critic_lr, h.tau, h.expl_noise) == (1e-4, 1e-4, 0.005, 0.4)
-    assert (tr.random_episodes, tr.target_repeat, tr.buffer_capacity, tr.updates_per_episode) == (1280, 6, 10**6, 1.0)
+    assert (tr.random_episodes, tr.target_repeat, tr.buffer_capacity) == (1280, 6, 10**6)
+    assert cfg.train_params.updates_per_episode == 1.0
     assert tr.episodes == 100_000
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from jumpjax.agents import td3
 from jumpjax.grl import trainer
-from jumpjax.runs.run_config import from_dict, make_config, to_dict
+from jumpjax.runs.run_config import apply_overrides, from_dict, make_config, to_dict
 
 OBS_DIM, ACT_DIM, HIDDEN, BATCH = 6, 5, 4, 16
 PLAIN = td3.TD3Config(hidden=HIDDEN)
@@ -285,6 +285,9 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
     old = to_dict(wide_cfg)
     old["train"].update(old.pop("train_params"))
     assert from_dict(old) == wide_cfg
+    mid = to_dict(apply_overrides(wide_cfg, {"train.updates_per_episode": 2.0}))  # ...and one recorded while
+    mid["train"]["updates_per_episode"] = mid["train_params"].pop("updates_per_episode")  # the ratio was static
+    assert from_dict(mid) == apply_overrides(wide_cfg, {"train.updates_per_episode": 2.0})
     with pytest.raises(ValueError, match="target_z_range two heights"):
         make_config("tiny", ["train.target_z_range=0.5,0.25"])
     with pytest.raises(ValueError, match="target_r_max must be > 0"):
@@ -302,3 +305,14 @@ def test_best_preset_is_fast_with_the_noise_decaying_over_the_run():
         assert best == fast
     cfg = make_config("best")
     assert cfg.train.episodes - cfg.train.random_episodes == 98_720 and cfg.td3_hparams.expl_noise == 0.4
+
+
+@pytest.mark.parametrize("preset, overrides, horizon", [
+    ("best", ["train.episodes=50000"], 48_720.0),  # the horizon follows the budget...
+    ("best", ["train.random_episodes=2000", "train.episodes=30000"], 28_000.0),  # ...and the warm-up
+    ("best", ["td3.expl_noise_decay=5000"], 5_000.0),  # a number overrides the preset's "run"
+    ("fast", ["td3.expl_noise_decay=RUN", "train.episodes=20000"], 18_720.0),  # "run" works on any preset
+    ("best", ["td3.expl_noise_decay=run", "td3.expl_noise_decay=7"], 7.0),  # the last one wins
+])
+def test_noise_decay_over_the_run_resolves_after_every_override(preset, overrides, horizon):
+    assert make_config(preset, overrides).td3_hparams.expl_noise_decay == horizon

@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 
+from jumpjax.runs import run_config
 from jumpjax.runs.run_config import make_config
 from jumpjax.runs.run_dir import Agent, RunDir
 
@@ -129,7 +130,12 @@ def test_cells_group_into_programs_by_their_static_overrides():
     assert [g["name"] for g in groups] == ["reference+lr3e-4+noise_decay", "twin", "layernorm"]
     assert groups[0]["static"] == {} and groups[0]["cells"][1] == ("lr3e-4", {"td3.lr": 3e-4})
     assert groups[1]["static"] == {"td3.critic": "twin"} and groups[2]["static"] == {"td3.critic_layernorm": True}
-    assert sweep.is_traced("td3.lr") and sweep.is_traced("sim.kp") and not sweep.is_traced("train.updates_per_episode")
+    assert sweep.is_traced("td3.lr") and sweep.is_traced("sim.kp") and sweep.is_traced("train.updates_per_episode")
+    assert not sweep.is_traced("train.batch_jumps") and not sweep.is_traced("td3.critic")
+    # the update ratio is traced, so its cells share the reference's program
+    assert [g["name"] for g in sweep.programs(sweep.find_cells("reference,updates2,updates4,slots1000"))] == [
+        "reference+updates2+updates4", "slots1000"]
+    assert sweep.RUN == run_config.RUN
     # every cell's overrides are valid config fields
     for cell in sweep.STUDY:
         cfg = make_config("tiny", sweep._override_strings({k: 1.0 if v == sweep.RUN else v for k, v in cell.overrides.items()}))

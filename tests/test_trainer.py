@@ -17,7 +17,7 @@ from jumpjax.grl import run_logs, trainer
 from jumpjax.jump import reward
 from jumpjax.runs import checkpoint
 from jumpjax.grl.experiment import Experiment
-from jumpjax.runs.run_config import make_config, sweep_grid
+from jumpjax.runs.run_config import apply_overrides, make_config, sweep_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -70,7 +70,20 @@ def test_uniform_warm_up_then_actor_plus_gaussian_noise():
 @pytest.mark.parametrize("harvested, expected", [(0, 0), (59, 0), (60, 0), (61, 1), (100, 40)])
 def test_one_update_per_episode_after_the_warm_up(harvested, expected):
     cfg = make_config("tiny", ["train.random_episodes=60"])
-    assert int(trainer.updates_due(jnp.int32(harvested), cfg)) == expected
+    assert int(trainer.updates_due(jnp.int32(harvested), cfg, cfg.train_params)) == expected
+
+
+def test_update_ratio_is_traced_per_agent():
+    """``train.updates_per_episode`` is a traced field: agents of one program may differ in it
+    (floor((harvested - warm-up) * ratio), here 40 beyond the warm-up)."""
+    cfg = make_config("tiny", ["train.random_episodes=60"])
+    ratios = [0.5, 1.0, 2.0, 4.0, 0.05]
+    hps = [trainer.make_hparams(apply_overrides(cfg, {"train.updates_per_episode": r})) for r in ratios]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *[h.train for h in hps])
+    due = jax.jit(jax.vmap(lambda p: trainer.updates_due(jnp.int32(100), cfg, p)))(stacked)
+    np.testing.assert_array_equal(np.asarray(due), [20, 40, 80, 160, 2])
+    with pytest.raises(ValueError, match="updates_per_episode"):
+        make_config("tiny", ["train.updates_per_episode=-1"])
 
 
 def test_quick_preset_keeps_125_slots_and_evaluates_the_grid_once_at_the_end():

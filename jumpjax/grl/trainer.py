@@ -36,7 +36,7 @@ class Hparams:
 
     td3: td3.TD3Hparams
     sim: SimParams
-    train: TrainParams  # the training targets' cylinder, in JAX's default float (the stream is float64 under x64)
+    train: TrainParams  # the training targets' cylinder and the update ratio, in JAX's default float (the stream is float64 under x64)
 
 
 @struct.dataclass
@@ -62,7 +62,8 @@ def make_hparams(cfg: RunConfig) -> Hparams:
             raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
     as_array = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float32), tree)
     tp, real = cfg.train_params, lambda x: jnp.asarray(x, dtype=jnp.result_type(float))
-    train = TrainParams(target_r_max=real(tp.target_r_max), target_z_range=tuple(real(z) for z in tp.target_z_range))
+    train = TrainParams(target_r_max=real(tp.target_r_max), target_z_range=tuple(real(z) for z in tp.target_z_range),
+                        updates_per_episode=real(tp.updates_per_episode))
     return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast(), train=train)
 
 
@@ -134,11 +135,11 @@ def choose_actions(key, actor_params, index, cfg: RunConfig, hp: Hparams, obs):
     return jnp.where((index < cfg.train.random_episodes)[:, None], uniform, explored)
 
 
-def updates_due(episodes, cfg: RunConfig):
-    """Gradient steps due once ``episodes`` have been harvested: ``updates_per_episode`` per
-    episode beyond the random warm-up (the reference: one per episode after episode 1280)."""
-    tc = cfg.train
-    return jnp.floor(jnp.maximum(episodes - tc.random_episodes, 0) * tc.updates_per_episode).astype(jnp.int32)
+def updates_due(episodes, cfg: RunConfig, params: TrainParams):
+    """Gradient steps due once ``episodes`` have been harvested: ``updates_per_episode`` (traced)
+    per episode beyond the random warm-up (the reference: one per episode after episode 1280)."""
+    learned = jnp.maximum(episodes - cfg.train.random_episodes, 0)
+    return jnp.floor(learned * params.updates_per_episode).astype(jnp.int32)
 
 
 # per-episode logs, summed over a chunk (means in summarize_logs); cost_<term> is w_i C_i, so the
@@ -181,7 +182,7 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
     episodes = state.episodes + jnp.sum(take, dtype=jnp.int32)
     slots = slots._replace(index=jnp.where(take, pool.EMPTY, slots.index))
     # 4. learning
-    n_updates = updates_due(episodes, cfg) - updates_due(state.episodes, cfg)
+    n_updates = updates_due(episodes, cfg, hp.train) - updates_due(state.episodes, cfg, hp.train)
 
     def update(i, carry):
         agent, _ = carry

@@ -31,7 +31,6 @@ class TrainConfig:
     episodes: int = 100_000
     batch_jumps: int = 1000  # B: pool slots, the jumps in flight at once
     pool_steps: int = 10  # K: physics steps per pool iteration (harvest, refill and updates between)
-    updates_per_episode: float = 1.0  # gradient steps per collected episode (reference: 1)
     random_episodes: int = 1280  # uniform random actions first; updates start after them
     target_repeat: int = 6  # consecutive episodes per target (reference tg_rep = 5 -> 6)
     buffer_capacity: int = 1_000_000
@@ -56,8 +55,6 @@ class TrainConfig:
             raise ValueError(f"train.deterministic must be a bool, got {self.deterministic!r}")
         if not isinstance(self.demonstrations, str):
             raise ValueError(f"train.demonstrations must be a file path or '', got {self.demonstrations!r}")
-        if not self.updates_per_episode >= 0:
-            raise ValueError(f"train.updates_per_episode must be >= 0, got {self.updates_per_episode}")
 
     def boundaries(self, start: int = 0) -> list[int]:
         """Episode counts after ``start`` where the host logs: every ``chunk_episodes``, every
@@ -73,8 +70,12 @@ class TrainParams:
 
     target_r_max: float = 0.65  # training targets: r ~ U[0, r_max] around the foot (the reference's cylinder)
     target_z_range: tuple[float, float] = (0.25, 0.5)  # and z ~ U[z_range] (the test grid spans r <= 0.78, z <= 0.6)
+    updates_per_episode: float = 1.0  # gradient steps per harvested episode after the warm-up (reference: 1)
 
     def check(self):
+        u = self.updates_per_episode
+        if isinstance(u, (bool, str)) or not (math.isfinite(u) and u >= 0):
+            raise ValueError(f"train.updates_per_episode must be a finite number >= 0, got {u!r}")
         z = self.target_z_range
         if not (isinstance(self.target_r_max, (int, float)) and self.target_r_max > 0 and len(z) == 2 and 0 < z[0] < z[1]):
             raise ValueError(f"train.target_r_max must be > 0 and train.target_z_range two heights 0 < lo < hi, "
@@ -111,11 +112,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     # the reference settings, trained in the fast simulator mode (float32, Newton 3, line search 1)
     "fast": FAST_SIM,
     # "fast" with the exploration std decaying linearly from 0.4 to 0.1 over the 100k run's learned
-    # episodes (100,000 - 1,280 warm-up): the best cell of the CPU study on held-out targets (quick
+    # episodes (train.episodes - train.random_episodes, "run": 98,720 at 100k): the best cell of the CPU study on held-out targets (quick
     # preset, 12k episodes, 4 seeds each: 148 +- 13 of random:500:1 within 10 % against 98 +- 16 for
     # the reference and 121 +- 25 for 4 updates per episode; BENCHMARKS.md "The noise_decay and updates4
     # cells"). Provisional: its 100k-episode GPU check has not run.
-    "best": {**FAST_SIM, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": 98_720.0},
+    "best": {**FAST_SIM, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": "run"},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
@@ -275,13 +276,32 @@ def sweep_grid(specs: list[str]) -> list[dict[str, float]]:
     return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
 
 
+RUN = "run"  # the value of td3.expl_noise_decay that means "over the run's learned episodes"
+
+
+def learned_episodes(cfg: RunConfig) -> float:
+    """Episodes after the random warm-up: the horizon that ``td3.expl_noise_decay=run`` stands for."""
+    return float(max(cfg.train.episodes - cfg.train.random_episodes, 1))
+
+
 def make_config(preset: str = "paper", overrides: list[str] = (), backend: str = "cpu") -> RunConfig:
+    """The preset, the backend's defaults where the preset leaves them open, then ``overrides``.
+
+    ``td3.expl_noise_decay=run`` (a preset's or an override's, whichever comes last) is resolved
+    after everything else, to the run's learned episodes, so that it follows ``train.episodes``.
+    """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
     defaults = {k: v for k, v in BACKEND_DEFAULTS.get(backend, {}).items()
                 if preset in ("paper", "fast", "best", "dr") and k not in PRESETS[preset]}
-    cfg = apply_overrides(RunConfig(), {**defaults, **PRESETS[preset]})
-    return apply_overrides(cfg, list(overrides))
+    items = list({**defaults, **PRESETS[preset]}.items())
+    for item in overrides:
+        section, name, value = _split_override(item)
+        items.append((f"{section}.{name}", value))
+    decay = [v for k, v in items if k == "td3.expl_noise_decay"]
+    over_run = bool(decay) and isinstance(decay[-1], str) and decay[-1].lower() == RUN
+    cfg = apply_overrides(RunConfig(), {k: v for k, v in items if not (over_run and k == "td3.expl_noise_decay")})
+    return apply_overrides(cfg, {"td3.expl_noise_decay": learned_episodes(cfg)}) if over_run else cfg
 
 
 _ATTRS = {"train": TrainConfig, "train_params": TrainParams, "td3": TD3Config, "td3_hparams": TD3Hparams,
@@ -308,10 +328,10 @@ def from_dict(data: dict) -> RunConfig:
         return tuple(tuples(v) for v in x) if isinstance(x, list) else x
     parts = {}
     data = dict(data)
-    if "train_params" not in data and isinstance(data.get("train"), dict):  # runs recorded before train_params
-        train = dict(data["train"])
-        data["train_params"] = {k: train.pop(k) for k in ("target_r_max", "target_z_range") if k in train}
-        data["train"] = train
+    if isinstance(data.get("train"), dict):  # runs recorded while these were static train fields
+        train, params = dict(data["train"]), dict(data.get("train_params", {}))
+        params.update({k: train.pop(k) for k in ("target_r_max", "target_z_range", "updates_per_episode") if k in train})
+        data["train"], data["train_params"] = train, params
     for attr, cls in _ATTRS.items():
         section = data.get(attr)
         if not isinstance(section, dict):
