@@ -59,6 +59,8 @@ STUDY = (
     Cell("width512", {"td3.hidden": 512}),
     Cell("cylinder", {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)},
          "training targets over the test grid's extent (r <= 0.78, z <= 0.6)"),
+    Cell("accurate", {"sim.float64": True, "sim.solver_iterations": 4, "sim.ls_iterations": 4},
+         "trained with the accurate settings (float64, Newton 4/4): the check of a fast preset (a no-op on paper)"),
     Cell("slots1000", {"train.batch_jumps": 1000}, "B = 1000 pool slots (GPU default 5000): actions ~1000 updates old"),
     Cell("slots1000_cylinder", {"train.batch_jumps": 1000, "train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)},
          "B = 1000 and the wider training cylinder: one program with slots1000"),
