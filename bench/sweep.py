@@ -53,6 +53,8 @@ STUDY = (
     Cell("lr3e-4", {"td3.lr": 3e-4}, "both learning rates"),
     Cell("noise0.2", {"td3.expl_noise": 0.2}),
     Cell("noise_decay", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}, "0.4 -> 0.1 over the run"),
+    Cell("noise_decay_updates2", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0},
+         "noise_decay with 2 updates per episode (all traced: the reference's program)"),
     Cell("batch1024", {"td3.batch_size": 1024}),
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),
