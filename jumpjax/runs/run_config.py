@@ -101,6 +101,7 @@ class RunConfig:
                              "(python -m jumpjax.grl.demonstrations makes one)")
 
 
+RUN = "run"  # the value of td3.expl_noise_decay that means "over the run's learned episodes" (make_config)
 FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}
 # Domain randomisation of the "dr" preset, chosen a priori to span the robustness sweep of
 # eval.py --robustness (mass +-20 %, mu 0.6..0.8, gains +-20 %, delay to 5 ms, 7 Nm), not tuned on it.
@@ -116,7 +117,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # preset, 12k episodes, 4 seeds each: 148 +- 13 of random:500:1 within 10 % against 98 +- 16 for
     # the reference and 121 +- 25 for 4 updates per episode; BENCHMARKS.md "The noise_decay and updates4
     # cells"). Provisional: its 100k-episode GPU check has not run.
-    "best": {**FAST_SIM, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": "run"},
+    "best": {**FAST_SIM, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
@@ -274,9 +275,6 @@ def sweep_grid(specs: list[str]) -> list[dict[str, float]]:
             raise ValueError(f"no sweep values for {section}.{name}")
         axes.append([(f"{section}.{name}", v) for v in numbers])
     return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
-
-
-RUN = "run"  # the value of td3.expl_noise_decay that means "over the run's learned episodes"
 
 
 def learned_episodes(cfg: RunConfig) -> float:
