@@ -31,7 +31,7 @@ if ROOT not in sys.path:
 
 from jumpjax.grl.experiment import Experiment  # noqa: E402
 from jumpjax.runs import xla_cache  # noqa: E402
-from jumpjax.runs.run_config import make_config, sweep_grid  # noqa: E402
+from jumpjax.runs.run_config import apply_overrides, make_config, sweep_grid  # noqa: E402
 
 
 class ChunkTimes:
@@ -93,8 +93,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         for name, ratio in (("configured", cfg.train_params.updates_per_episode), ("no_updates", 0.0)):
             t = time.perf_counter()
-            run_cfg = make_config(args.preset, base + [f"train.updates_per_episode={ratio}"], backend=jax.default_backend())
-            runs[name] = timed_run(run_cfg, os.path.join(tmp, name))
+            runs[name] = timed_run(apply_overrides(cfg, {"train.updates_per_episode": ratio}), os.path.join(tmp, name))
             print(f"{name}: compile {runs[name]['compile_s']:.1f} s, training {runs[name]['train_s']:.1f} s "
                   f"(timed chunks {runs[name]['timed_s']:.1f} s, {runs[name]['computed_steps']} computed steps, "
                   f"{runs[name]['updates']} updates); {time.perf_counter() - t:.1f} s in all", flush=True)
