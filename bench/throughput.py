@@ -75,12 +75,15 @@ def bench_mjx(cfg, batches, repeats, on_row=None):
     return rows
 
 
-def bench_c(n_jumps):
-    """MuJoCo C with the same numpy episode logic, one jump at a time, and its physics alone."""
+def bench_c(n_jumps, controller="xla"):
+    """MuJoCo C with the same episode logic (``controller``: compiled by XLA, or numpy), one jump at
+    a time, and its physics alone. The compiled controller is compiled before the clock starts."""
     params = SimParams()
     targets, actions = inputs(n_jumps)
+    if controller == "xla":
+        mujoco_c.rollout(params, targets[:1], actions[:1], controller=controller)
     t = time.perf_counter()
-    records = mujoco_c.rollout(params, targets, actions)
+    records = mujoco_c.rollout(params, targets, actions, controller=controller)
     seconds = time.perf_counter() - t
     steps = int(np.sum(records.steps))
     monopod = load(SimConfig())
@@ -90,11 +93,11 @@ def bench_c(n_jumps):
     for _ in range(n):
         mujoco.mj_step(monopod.model, data)
     physics = (time.perf_counter() - t) / n
-    row = dict(jumps=n_jumps, seconds=seconds, jumps_per_s=n_jumps / seconds, steps_per_s=steps / seconds,
-               mean_episode_steps=steps / n_jumps, physics_only_us_per_step=physics * 1e6,
+    row = dict(jumps=n_jumps, controller=controller, seconds=seconds, jumps_per_s=n_jumps / seconds,
+               steps_per_s=steps / seconds, mean_episode_steps=steps / n_jumps, physics_only_us_per_step=physics * 1e6,
                physics_only_jumps_per_s=1.0 / (physics * steps / n_jumps))
-    print(f"mujoco C, one at a time: {n_jumps / seconds:8.1f} jumps/s  {steps / seconds:10.0f} steps/s; "
-          f"mj_step alone {physics * 1e6:.1f} us/step = {row['physics_only_jumps_per_s']:.0f} jumps/s", flush=True)
+    print(f"mujoco C, {controller} controller, one at a time: {n_jumps / seconds:8.1f} jumps/s  {steps / seconds:10.0f} "
+          f"steps/s; mj_step alone {physics * 1e6:.1f} us/step = {row['physics_only_jumps_per_s']:.0f} jumps/s", flush=True)
     return row
 
 
@@ -145,6 +148,8 @@ def main():
     parser.add_argument("--batches", default="", help="comma list of fixed-batch rollout sizes (the old engine)")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--c-jumps", type=int, default=32, help="0 skips the MuJoCo C baseline")
+    parser.add_argument("--c-numpy-jumps", type=int, default=0,
+                        help="also time MuJoCo C with the numpy controller on this many jumps (about 2 s each)")
     parser.add_argument("--host-devices", type=int, default=0,
                         help="split the batch over N CPU host devices (sets XLA_FLAGS before JAX starts)")
     parser.add_argument("--out", default=None)
@@ -179,6 +184,8 @@ def main():
             bench_mjx(cfg, [int(b) for b in args.batches.split(",")], args.repeats, on_row)
     if args.c_jumps:
         results["mujoco_c"] = bench_c(args.c_jumps)
+        if args.c_numpy_jumps:
+            results["mujoco_c_numpy"] = bench_c(args.c_numpy_jumps, controller="numpy")
     save()
     print("\nmode              slots   K   jumps/s  useful Msteps/s  computed Msteps/s  useful/computed")
     for r in results["pool"]:

@@ -185,6 +185,28 @@ def test_mjx_matches_mujoco_c(rollout):
     assert np.sum(liftoff < 1e-3) >= regular.sum() - 1
 
 
+def test_compiled_controller_equals_the_numpy_controller():
+    """The MuJoCo C engine's control step compiled by XLA (float64 on the CPU, whatever the global
+    x64 flag; the numeric IK leaving once converged) gives the numpy controller's jumps, nominal
+    and with a delayed, weaker actuator, and any other name gets a clear error."""
+    from jumpjax.jump import perturbation
+
+    targets, actions = GOOD_JUMPS[:2, :3], GOOD_JUMPS[:2, 3:]
+    weak = perturbation.make({"kp": 0.8, "delay": 2}, SimConfig())
+    for pert in (None, weak):
+        numpy_rec = mujoco_c.rollout(SimParams(), targets, actions, controller="numpy", perturbation=pert)
+        with jax.enable_x64(False):
+            xla_rec = mujoco_c.rollout(SimParams(), targets, actions, perturbation=pert)
+        assert not np.any(numpy_rec.ik_clipped)  # converging solves: no chaotic branch to compare
+        for name, value in numpy_rec.flat().items():
+            np.testing.assert_allclose(np.asarray(xla_rec.flat()[name], np.float64), value, rtol=1e-9, atol=1e-9,
+                                       err_msg=f"{name}, perturbation {pert is not None}")
+        assert np.asarray(xla_rec.c_end).dtype == np.float64
+    assert not np.allclose(numpy_rec.c_end, mujoco_c.rollout(SimParams(), targets, actions).c_end, atol=1e-3)
+    with pytest.raises(ValueError, match="controller must be one of"):
+        mujoco_c.rollout(SimParams(), targets, actions, controller="jax")
+
+
 def test_mujoco_c_over_worker_processes_equals_one_process():
     """``mujoco_c.rollout(..., workers=2)`` (one spawned process per share) returns the records of
     the in-process run, in the targets' order."""

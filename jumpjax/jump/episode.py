@@ -30,6 +30,9 @@ class Robot(NamedTuple):
     joint_range: np.ndarray  # (3, 2) URDF position limits of the leg joints
     platform_half_height: float
     cfg: SimConfig
+    # the numeric IK leaves its loop once converged: for an engine that steps one jump at a time
+    # (the result is the same; batched engines run the full count, which fuses better)
+    ik_stop_early: bool = False
 
 
 class ThrustCosts(NamedTuple):
@@ -126,7 +129,8 @@ def _solve_ik(xp, robot: Robot, p):
     jump by jump across engines or compilations (nor, presumably, against Gazebo)."""
     closed = kinematics.inverse_kinematics(xp, robot.geometry, p)
     if robot.cfg.ik == "numeric":
-        ik = kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype))
+        ik = kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype),
+                                                   stop_early=robot.ik_stop_early)
         off_branch = xp.max(xp.abs(ik.q - closed.q)) > 1e-2  # another branch, not the 1e-6 stopping residual
         return kinematics.IKResult(ik.q, ik.clipped | off_branch | closed.clipped)
     return closed

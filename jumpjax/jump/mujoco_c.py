@@ -1,15 +1,20 @@
 """The same jumps in MuJoCo C (``mujoco.mj_step``), one at a time: the fidelity reference.
 
-It runs the very episode logic of the MJX engine (``episode`` with ``xp=numpy``) on the MJCF's
-accurate solver settings, so any difference from MJX is the physics, not the controller.
+It runs the very episode logic of the MJX engine (``episode``) on the MJCF's accurate solver
+settings, so any difference from MJX is the physics, not the controller. The 1 kHz control step
+runs either compiled by XLA for one jump on the CPU in float64 (``controller="xla"``, the
+default: about 0.15 ms a step) or in numpy (``"numpy"``: the same code, about 2 to 5 ms a step, since
+the numeric IK's 3x3 algebra is op-by-op there). The two agree to round-off (tested).
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import mujoco
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jumpjax.jump import episode, perturbation as perturbation_mod
@@ -33,10 +38,73 @@ def perturbed_model(monopod, pert: perturbation_mod.Perturbation) -> mujoco.MjMo
     return model
 
 
-def steps(monopod, params: SimParams, target, action, every: int = 1, perturbation=None):
+CONTROLLERS = ("xla", "numpy")
+
+
+def _cpu_float64():
+    """The compiled controller's context: float64, on the CPU (never the accelerator)."""
+    stack = contextlib.ExitStack()
+    stack.enter_context(jax.enable_x64(True))
+    stack.enter_context(jax.default_device(jax.devices("cpu")[0]))
+    return stack
+
+
+_COMPILED: dict = {}
+
+
+def _compiled_control(robot, nq: int, nv: int):
+    """``episode.control`` for one jump, jitted (one per robot, kept): the sensed state comes in as
+    one array (qpos, qvel, contact force) and the torque and the done / apex flags go out as one,
+    so that a step costs two small transfers; the episode state stays on the device between steps.
+    The numeric IK leaves its loop once converged (``Robot.ik_stop_early``: the same result)."""
+    constants = [*robot.geometry, robot.q0_leg, robot.joint_range, robot.platform_half_height]
+    key = (robot.cfg, nq, nv, b"".join(np.asarray(c, np.float64).tobytes() for c in constants))
+    if key not in _COMPILED:
+        robot = robot._replace(ik_stop_early=True)
+
+        def control(params, actuator, plan, target, ep, sensed):
+            qpos, qvel, force = sensed[:nq], sensed[nq:nq + nv], sensed[nq + nv:]
+            ep, tau, apex_now = episode.control(jnp, robot, params, plan, target, ep, qpos, qvel, force,
+                                                actuator=actuator)
+            return ep, jnp.concatenate([tau, jnp.stack([ep.done, apex_now]).astype(tau.dtype)])
+
+        _COMPILED[key] = jax.jit(control)
+    return _COMPILED[key]
+
+
+def _controller(monopod, params, plan, target, ep, actuator, kind):
+    """A ``step(qpos, qvel, force) -> (torque, done, apex_now)`` closure over the episode state, and
+    a ``state()`` that returns the episode state as numpy arrays."""
+    if kind == "numpy":
+        box = [ep]
+
+        def step(qpos, qvel, force):
+            box[0], tau, apex_now = episode.control(np, monopod.robot, params, plan, target, box[0], qpos, qvel, force,
+                                                    actuator=actuator)
+            return tau, bool(box[0].done), bool(apex_now)
+
+        return step, lambda: box[0]
+    if kind != "xla":
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
+    compiled = _compiled_control(monopod.robot, monopod.model.nq, monopod.model.nv)
+    with _cpu_float64():
+        box = [jax.device_put(ep)]
+        constants = jax.device_put((params, actuator, plan, target))
+
+    def step(qpos, qvel, force):
+        with _cpu_float64():
+            box[0], out = compiled(*constants, box[0], np.concatenate([qpos, qvel, force]))
+            out = np.asarray(out)
+        return out[:-2], bool(out[-2]), bool(out[-1])
+
+    return step, lambda: jax.device_get(box[0])
+
+
+def steps(monopod, params: SimParams, target, action, every: int = 1, perturbation=None, controller: str = "xla"):
     """Steps one jump in MuJoCo C; yields the live MjData before every ``every``-th step and at the end.
 
     ``perturbation`` (a ``Perturbation``, default nominal) changes the simulated robot as in MJX.
+    ``controller``: ``"xla"`` (compiled, the default) or ``"numpy"`` (see the module's docstring).
     The generator's return value (``StopIteration.value``) is the episode's ``JumpRecord``.
     """
     robot = monopod.robot
@@ -49,15 +117,16 @@ def steps(monopod, params: SimParams, target, action, every: int = 1, perturbati
     plan, target, ep = episode.start(np, robot, np.asarray(action, dtype=np.float64), target,
                                      data.qpos.copy(), data.qvel.copy())
     platform = episode.platform_position(np, robot, target)
+    done = bool(ep.done)
+    control, final_state = _controller(monopod, params, plan, target, ep, actuator, controller)
     for k in range(robot.cfg.max_steps):
-        if ep.done:
+        if done:
             break
         if k % every == 0:
             yield data
         force = data.qfrc_constraint[:3].copy()  # net contact force, as in the MJX engine
-        ep, tau, apex_now = episode.control(np, robot, params, plan, target, ep,
-                                            data.qpos.copy(), data.qvel.copy(), force, actuator=actuator)
-        if ep.done:
+        tau, done, apex_now = control(data.qpos.copy(), data.qvel.copy(), force)
+        if done:
             break
         if apex_now:
             data.mocap_pos[0] = platform
@@ -67,12 +136,13 @@ def steps(monopod, params: SimParams, target, action, every: int = 1, perturbati
             data.ctrl[:], queue = perturbation_mod.delayed_torque(np, queue, tau, int(pert.delay))
         mujoco.mj_step(model, data)
     yield data
-    return episode.finish(np, robot, params, plan, target, ep)
+    return episode.finish(np, robot, params, plan, target, final_state())
 
 
-def jump(monopod, params: SimParams, target, action, perturbation=None) -> episode.JumpRecord:
+def jump(monopod, params: SimParams, target, action, perturbation=None, controller: str = "xla") -> episode.JumpRecord:
     """One jump in MuJoCo C; returns a record with numpy fields."""
-    stepper = steps(monopod, params, target, action, every=monopod.robot.cfg.max_steps + 1, perturbation=perturbation)
+    stepper = steps(monopod, params, target, action, every=monopod.robot.cfg.max_steps + 1, perturbation=perturbation,
+                    controller=controller)
     try:
         while True:
             next(stepper)
@@ -81,9 +151,9 @@ def jump(monopod, params: SimParams, target, action, perturbation=None) -> episo
 
 
 def _jumps(args):
-    params, targets, actions, cfg, perts = args
+    params, targets, actions, cfg, perts, controller = args
     monopod = load(cfg)
-    return [jump(monopod, params, g, a, p) for g, a, p in zip(targets, actions, perts)]
+    return [jump(monopod, params, g, a, p, controller) for g, a, p in zip(targets, actions, perts)]
 
 
 def map_in_processes(fn, parts: list, jax_on_cpu: bool = False) -> list:
@@ -107,13 +177,16 @@ def map_in_processes(fn, parts: list, jax_on_cpu: bool = False) -> list:
 
 
 def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), workers: int = 1,
-            perturbation=None) -> episode.JumpRecord:
-    """Jumps one after another (or split over ``workers`` processes); returns the records
-    stacked like the MJX engine's, in the order of the targets. ``perturbation``: None (nominal),
-    one for every jump, or a batch with one per jump (leading axis), as in ``Simulator.rollout``."""
+            perturbation=None, controller: str = "xla") -> episode.JumpRecord:
+    """Jumps one after another (or split over ``workers`` processes, whose JAX runs on the CPU);
+    returns the records stacked like the MJX engine's, in the order of the targets.
+    ``perturbation``: None (nominal), one for every jump, or a batch with one per jump (leading
+    axis), as in ``Simulator.rollout``. ``controller``: see ``steps``."""
     targets, actions = np.asarray(targets, dtype=np.float64), np.asarray(actions, dtype=np.float64)
     if actions.shape != (check_targets(targets).shape[0], 5):
         raise ValueError(f"expected actions (N, 5) for targets (N, 3), got {actions.shape} for {targets.shape}")
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     params = numpy_params(params)
     n = len(targets)
     if perturbation is None:
@@ -126,8 +199,8 @@ def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), w
         perts = [jax.tree.map(lambda x, i=i: np.asarray(x)[i], perturbation) for i in range(n)]
     if workers > 1 and n > 1:
         chunks = np.array_split(np.arange(n), workers)
-        parts = [(params, targets[c], actions[c], cfg, [perts[i] for i in c]) for c in chunks]
-        records = [r for part in map_in_processes(_jumps, parts) for r in part]
+        parts = [(params, targets[c], actions[c], cfg, [perts[i] for i in c], controller) for c in chunks]
+        records = [r for part in map_in_processes(_jumps, parts, jax_on_cpu=True) for r in part]
     else:
-        records = _jumps((params, targets, actions, cfg, perts))
+        records = _jumps((params, targets, actions, cfg, perts, controller))
     return jax.tree.map(lambda *fields: np.stack(fields), *records)  # cost terms stay named

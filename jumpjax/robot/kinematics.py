@@ -169,13 +169,19 @@ def inverse_kinematics(xp, geo: LegGeometry, p):
     return IKResult(xp.stack([q_haa, q_hfe, q_kfe]), too_close | too_far)
 
 
-def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, damping=1e-7, tolerance=1e-6):
+def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, damping=1e-7, tolerance=1e-6,
+                               stop_early=False):
     """The reference's numeric IK (locosim ``invKinFoot``): damped least squares from ``q_init``.
 
     Full steps dq = (J^T J + damping I)^-1 J^T e, e = p - foot(q), stopping once ||J^T e|| <
     ``tolerance`` or after ``iterations`` steps; no line search and no angle wrapping. Where the
     target lies near the folded knee it overshoots onto far branches, as the reference does.
     Returns an ``IKResult`` whose ``clipped`` flags a solve that did not converge.
+
+    A converged (or stuck) solve is frozen, so the iterations after it change nothing. The numpy
+    loop always leaves then; under jax ``stop_early`` leaves too (a ``while_loop``: for one solve
+    at a time, as in the MuJoCo C engine's compiled controller), otherwise all ``iterations`` run
+    (a fused, partly unrolled ``fori_loop``: for batches, where some solve always runs to the end).
     """
 
     def body(_, carry):
@@ -191,7 +197,7 @@ def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, 
         keep = done | ~finite
         return xp.stack([xp.where(keep, q[i], q[i] + step[i]) for i in range(3)]), keep
 
-    q, done = _fori_loop(xp, iterations, body, (xp.asarray(q_init, dtype=p.dtype), xp.zeros((), dtype=bool)))
+    q, done = _fori_loop(xp, iterations, body, (xp.asarray(q_init, dtype=p.dtype), xp.zeros((), dtype=bool)), stop_early)
     e = p - foot_position(xp, geo, q)
     converged = done | (xp.sqrt(xp.sum((foot_jacobian(xp, geo, q).T @ e) ** 2)) < tolerance)
     return IKResult(q, ~converged)
@@ -232,8 +238,10 @@ def _solve3_scalar(xp, a, b):
     return [det(m) / d for m in cols]
 
 
-def _fori_loop(xp, n, body, carry):
-    """``lax.fori_loop`` under jax.numpy, a plain loop under numpy (same results)."""
+def _fori_loop(xp, n, body, carry, stop_early=False):
+    """``n`` steps of ``body`` on ``carry = (value, done)``, leaving once ``done`` where the backend
+    allows it: a plain loop under numpy; under jax a ``while_loop`` (``stop_early``) or a
+    ``fori_loop`` (``body`` must then leave a done carry unchanged; the results are the same)."""
     if xp is np:
         for i in range(n):
             carry = body(i, carry)
@@ -242,6 +250,12 @@ def _fori_loop(xp, n, body, carry):
         return carry
     import jax
 
+    if stop_early:
+        def step(state):
+            i, inner = state
+            return i + 1, body(i, inner)
+
+        return jax.lax.while_loop(lambda state: (state[0] < n) & ~state[1][1], step, (0, carry))[1]
     return jax.lax.fori_loop(0, n, body, carry, unroll=20)  # fused bodies: fewer GPU kernel launches
 
 
