@@ -78,3 +78,30 @@ def test_settled_initial_state_is_near_the_reference_c0():
     assert np.all(np.abs(monopod.cd0) < 0.02)  # nearly at rest when released
     foot = monopod.initial_data.site("foot").xpos
     assert abs(foot[2] - monopod.foot_radius) < 2e-4  # standing on the ground
+
+
+def test_numeric_ik_leaving_early_changes_nothing(model):
+    """The numeric IK's three loops agree: numpy's (leaves once converged), jax's fixed count (a
+    converged solve stays frozen) and jax's ``stop_early`` while-loop, on reachable points (a few
+    steps) and on the straight-leg singularity. An unreachable point runs all 200 steps
+    unconverged under each; those steps are chaotic in round-off, so only its flag is compared."""
+    import jax
+    import jax.numpy as jnp
+
+    geo = kin.LegGeometry.from_model(model)
+    q0 = Q0[3:]
+    rng = np.random.default_rng(3)
+    reachable = [kin.foot_position(np, geo, q0 + rng.uniform(-0.3, 0.3, 3)) for _ in range(4)]
+    reachable.append(kin.foot_position(np, geo, np.zeros(3)))
+    solve = {early: jax.jit(lambda p, early=early: kin.numeric_inverse_kinematics(jnp, geo, p, jnp.asarray(q0), stop_early=early))
+             for early in (False, True)}
+    for p in reachable:
+        ref = kin.numeric_inverse_kinematics(np, geo, p, q0)
+        assert not ref.clipped
+        for early in (False, True):
+            got = solve[early](jnp.asarray(p))
+            np.testing.assert_allclose(np.asarray(got.q), ref.q, rtol=0, atol=1e-12, err_msg=f"{p}, early={early}")
+            assert not bool(got.clipped)
+    far = np.array([0.0, 0.0, -0.5])
+    assert kin.numeric_inverse_kinematics(np, geo, far, q0).clipped
+    assert bool(solve[False](jnp.asarray(far)).clipped) and bool(solve[True](jnp.asarray(far)).clipped)
