@@ -3,7 +3,7 @@
 It runs the very episode logic of the MJX engine (``episode``) on the MJCF's accurate solver
 settings, so any difference from MJX is the physics, not the controller. The 1 kHz control step
 runs either compiled by XLA for one jump on the CPU in float64 (``controller="xla"``, the
-default: about 0.15 ms a step) or in numpy (``"numpy"``: the same code, about 2 to 5 ms a step, since
+default: about 0.17 ms a step on a 2-core EPYC) or in numpy (``"numpy"``: the same code, 2 to 5 ms a step, since
 the numeric IK's 3x3 algebra is op-by-op there). The two agree to round-off (tested).
 """
 
