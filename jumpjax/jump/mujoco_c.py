@@ -3,7 +3,7 @@
 It runs the very episode logic of the MJX engine (``episode``) on the MJCF's accurate solver
 settings, so any difference from MJX is the physics, not the controller. The 1 kHz control step
 runs either compiled by XLA for one jump on the CPU in float64 (``controller="xla"``, the
-default: about 0.17 ms a step on a 2-core EPYC) or in numpy (``"numpy"``: the same code, 2 to 5 ms a step, since
+default: about 0.12 ms a step on a 2-core EPYC) or in numpy (``"numpy"``: the same code, 2 to 5 ms a step, since
 the numeric IK's 3x3 algebra is op-by-op there). The two agree to round-off (tested).
 """
 
@@ -16,6 +16,7 @@ import mujoco
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from jumpjax.jump import episode, perturbation as perturbation_mod
 from jumpjax.jump.config import SimConfig, SimParams
@@ -52,23 +53,31 @@ def _cpu_float64():
 _COMPILED: dict = {}
 
 
-def _compiled_control(robot, nq: int, nv: int):
-    """``episode.control`` for one jump, jitted (one per robot, kept): the sensed state comes in as
-    one array (qpos, qvel, contact force) and the torque and the done / apex flags go out as one,
-    so that a step costs two small transfers; the episode state stays on the device between steps.
-    The numeric IK leaves its loop once converged (``Robot.ik_stop_early``: the same result)."""
-    constants = [*robot.geometry, robot.q0_leg, robot.joint_range, robot.platform_half_height]
-    key = (robot.cfg, nq, nv, b"".join(np.asarray(c, np.float64).tobytes() for c in constants))
+def _compiled_control(robot, nq: int, nv: int, constants, ep):
+    """``episode.control`` for one jump, jitted once per robot and input structure (kept), with
+    every input packed into flat float64 vectors (``ravel_pytree``: bools and ints are exact), so
+    that a step's call carries three arrays, not seventy leaves: the jump's constants (params,
+    actuator, plan, target), the episode state (which stays on the device between steps) and the
+    sensed state (qpos, qvel, contact force). Torque and the done / apex flags come out as one
+    array. The numeric IK leaves its loop once converged (``Robot.ik_stop_early``: the same
+    result). Returns (compiled step, unravel of the episode state)."""
+    _, unravel_constants = ravel_pytree(constants)
+    _, unravel_ep = ravel_pytree(ep)
+    geometry = [*robot.geometry, robot.q0_leg, robot.joint_range, robot.platform_half_height]
+    structure = jax.tree.map(lambda x: (np.shape(x), np.result_type(x).str), (constants, ep))
+    key = (robot.cfg, nq, nv, b"".join(np.asarray(c, np.float64).tobytes() for c in geometry),
+           str(jax.tree.structure(structure)), str(jax.tree.leaves(structure)))
     if key not in _COMPILED:
-        robot = robot._replace(ik_stop_early=True)
+        stepping = robot._replace(ik_stop_early=True)
 
-        def control(params, actuator, plan, target, ep, sensed):
+        def control(flat_constants, flat_ep, sensed):
+            params, actuator, plan, target = unravel_constants(flat_constants)
             qpos, qvel, force = sensed[:nq], sensed[nq:nq + nv], sensed[nq + nv:]
-            ep, tau, apex_now = episode.control(jnp, robot, params, plan, target, ep, qpos, qvel, force,
-                                                actuator=actuator)
-            return ep, jnp.concatenate([tau, jnp.stack([ep.done, apex_now]).astype(tau.dtype)])
+            new, tau, apex_now = episode.control(jnp, stepping, params, plan, target, unravel_ep(flat_ep), qpos, qvel,
+                                                 force, actuator=actuator)
+            return ravel_pytree(new)[0], jnp.concatenate([tau, jnp.stack([new.done, apex_now]).astype(tau.dtype)])
 
-        _COMPILED[key] = jax.jit(control)
+        _COMPILED[key] = (jax.jit(control), unravel_ep)
     return _COMPILED[key]
 
 
@@ -86,18 +95,22 @@ def _controller(monopod, params, plan, target, ep, actuator, kind):
         return step, lambda: box[0]
     if kind != "xla":
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
-    compiled = _compiled_control(monopod.robot, monopod.model.nq, monopod.model.nv)
+    constants = (params, actuator, plan, target)
     with _cpu_float64():
-        box = [jax.device_put(ep)]
-        constants = jax.device_put((params, actuator, plan, target))
+        compiled, unravel_ep = _compiled_control(monopod.robot, monopod.model.nq, monopod.model.nv, constants, ep)
+        flat_constants, box = jax.device_put((ravel_pytree(constants)[0], [ravel_pytree(ep)[0]]))
 
     def step(qpos, qvel, force):
         with _cpu_float64():
-            box[0], out = compiled(*constants, box[0], np.concatenate([qpos, qvel, force]))
+            box[0], out = compiled(flat_constants, box[0], np.concatenate([qpos, qvel, force]))
             out = np.asarray(out)
         return out[:-2], bool(out[-2]), bool(out[-1])
 
-    return step, lambda: jax.device_get(box[0])
+    def state():
+        with _cpu_float64():
+            return jax.device_get(unravel_ep(box[0]))
+
+    return step, state
 
 
 def steps(monopod, params: SimParams, target, action, every: int = 1, perturbation=None, controller: str = "xla"):
