@@ -53,16 +53,14 @@ def _cpu_float64():
 _COMPILED: dict = {}
 
 
-def _compiled_control(robot, nq: int, nv: int, constants, ep):
-    """``episode.control`` for one jump, jitted once per robot and input structure (kept), with
-    every input packed into flat float64 vectors (``ravel_pytree``: bools and ints are exact), so
-    that a step's call carries three arrays, not seventy leaves: the jump's constants (params,
-    actuator, plan, target), the episode state (which stays on the device between steps) and the
-    sensed state (qpos, qvel, contact force). Torque and the done / apex flags come out as one
-    array. The numeric IK leaves its loop once converged (``Robot.ik_stop_early``: the same
-    result). Returns (compiled step, unravel of the episode state)."""
-    _, unravel_constants = ravel_pytree(constants)
-    _, unravel_ep = ravel_pytree(ep)
+def _compiled_control(robot, nq: int, nv: int, constants, ep, unravel_constants, unravel_ep):
+    """``episode.control`` for one jump, jitted once per robot and input structure (kept), on
+    inputs packed into flat float64 vectors (``ravel_pytree``: bools and ints are exact), so that a
+    step's call carries three arrays, not seventy leaves: the jump's constants (params, actuator,
+    plan, target), the episode state (which stays on the device between steps) and the sensed
+    state (qpos, qvel, contact force). Torque and the done / apex flags come out as one array.
+    The numeric IK leaves its loop once converged (``Robot.ik_stop_early``: the same result).
+    ``unravel_*`` undo the packing of ``constants`` and ``ep``, whose structure keys the cache."""
     geometry = [*robot.geometry, robot.q0_leg, robot.joint_range, robot.platform_half_height]
     structure = jax.tree.map(lambda x: (np.shape(x), np.result_type(x).str), (constants, ep))
     key = (robot.cfg, nq, nv, b"".join(np.asarray(c, np.float64).tobytes() for c in geometry),
@@ -77,13 +75,19 @@ def _compiled_control(robot, nq: int, nv: int, constants, ep):
                                                  force, actuator=actuator)
             return ravel_pytree(new)[0], jnp.concatenate([tau, jnp.stack([new.done, apex_now]).astype(tau.dtype)])
 
-        _COMPILED[key] = (jax.jit(control), unravel_ep)
+        _COMPILED[key] = jax.jit(control)
     return _COMPILED[key]
+
+
+def _check_controller(kind: str):
+    if kind not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
 
 
 def _controller(monopod, params, plan, target, ep, actuator, kind):
     """A ``step(qpos, qvel, force) -> (torque, done, apex_now)`` closure over the episode state, and
     a ``state()`` that returns the episode state as numpy arrays."""
+    _check_controller(kind)
     if kind == "numpy":
         box = [ep]
 
@@ -93,12 +97,13 @@ def _controller(monopod, params, plan, target, ep, actuator, kind):
             return tau, bool(box[0].done), bool(apex_now)
 
         return step, lambda: box[0]
-    if kind != "xla":
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
     constants = (params, actuator, plan, target)
     with _cpu_float64():
-        compiled, unravel_ep = _compiled_control(monopod.robot, monopod.model.nq, monopod.model.nv, constants, ep)
-        flat_constants, box = jax.device_put((ravel_pytree(constants)[0], [ravel_pytree(ep)[0]]))
+        flat_constants, unravel_constants = ravel_pytree(constants)
+        flat_ep, unravel_ep = ravel_pytree(ep)
+        compiled = _compiled_control(monopod.robot, monopod.model.nq, monopod.model.nv, constants, ep,
+                                     unravel_constants, unravel_ep)
+        flat_constants, box = jax.device_put((flat_constants, [flat_ep]))
 
     def step(qpos, qvel, force):
         with _cpu_float64():
@@ -198,8 +203,7 @@ def rollout(params: SimParams, targets, actions, cfg: SimConfig = SimConfig(), w
     targets, actions = np.asarray(targets, dtype=np.float64), np.asarray(actions, dtype=np.float64)
     if actions.shape != (check_targets(targets).shape[0], 5):
         raise ValueError(f"expected actions (N, 5) for targets (N, 3), got {actions.shape} for {targets.shape}")
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    _check_controller(controller)  # here, before any worker starts
     params = numpy_params(params)
     n = len(targets)
     if perturbation is None:
