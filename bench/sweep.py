@@ -226,7 +226,7 @@ def _train(run_dir: str) -> int:
     print(f"compile {result['compile_s']:.1f} s, training {result['train_s']:.1f} s", flush=True)
     targets = load_targets(spec["random_targets"])
     t = time.perf_counter()
-    evaluate = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(experiment.eval_sim, cfg, p, h, targets)["summary"]))
+    evaluate = jax.jit(lambda p, h: trainer.evaluate(experiment.eval_sim, cfg, p, h, targets)["summary"])
     summary = jax.device_get(evaluate(experiment.state.agent.actor_params, experiment.hparams))
     with open(os.path.join(run_dir, "eval_random.json"), "w") as f:
         json.dump(dict(targets=spec["random_targets"], seconds=time.perf_counter() - t,

@@ -1,7 +1,7 @@
 """The host side of training: agents, sharding, evaluation, logs, checkpoints and resume.
 
 Several agents (seeds x sweep combinations) train in one compiled program: their states and
-hyperparameters are stacked on a leading axis and ``train_chunk`` is vmapped over it; with
+hyperparameters are stacked on a leading axis that ``train_chunk`` and ``evaluate`` take; with
 several local devices that axis is sharded across them. Between chunks the host evaluates,
 logs (CSV, TensorBoard, a progress bar) and saves per-agent checkpoints.
 """
@@ -96,10 +96,9 @@ class Experiment:
         self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
         self.mesh = self._mesh(len(agents))
         self.demos, self.demo_meta = self._demonstrations()
-        self._chunk = jax.jit(jax.vmap(lambda s, h, end, d: trainer.train_chunk(self.sim, cfg, s, h, end, d),
-                                       in_axes=(0, 0, None, None)), donate_argnums=0)
+        self._chunk = jax.jit(lambda s, h, end, d: trainer.train_chunk(self.sim, cfg, s, h, end, d), donate_argnums=0)
         self.eval_targets = load_targets(cfg.train.eval_targets)
-        self._eval = jax.jit(jax.vmap(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, self.eval_targets)["summary"]))
+        self._eval = jax.jit(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, self.eval_targets)["summary"])
 
     # ---- construction -------------------------------------------------------------------
     DEMONSTRATIONS = "demonstrations.npz"  # a run's copy of its train.demonstrations file

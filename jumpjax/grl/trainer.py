@@ -7,8 +7,10 @@ advances every slot by K physics steps, harvests the jumps that ended into the d
 buffer and runs the gradient steps due (``updates_per_episode`` per harvested episode beyond the
 warm-up). ``train_chunk`` loops until an exact episode count; the host sees the state only
 between chunks. With oracle demonstrations (``train.demonstrations``) every actor step also
-clones a batch of them (``td3.bc_weight``). Every function is pure in (``AgentState``, ``Hparams``), so seeds and sweeps
-are a ``vmap`` away.
+clones a batch of them (``td3.bc_weight``). Every function is pure in (``AgentState``, ``Hparams``).
+Seeds and sweeps stack agents on a leading axis: the per-agent steps are vmapped over it, and
+the physics of all agents' slots runs as one flat batch (``pool.advance``), which halves the
+tracing of a program.
 """
 
 from __future__ import annotations
@@ -148,40 +150,46 @@ COST_LOGS = tuple(f"cost_{name}" for name in reward.COST_NAMES)
 LOG_SUMS = ("reward", "landing", "distance", "rpe", "feasible", "touchdown", "aborted", "singular", "nonfinite") + COST_LOGS
 
 
-def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict,
-               demos: Demonstrations | None = None):
-    """Refill free slots, advance K steps, harvest up to ``end`` episodes, run the updates due
-    (each with a behaviour-cloning batch of ``demos`` if given)."""
+def _refill(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
+    """Step 1 of an iteration, for one agent: restart the free slots. Episode j may start during
+    the warm-up (j < random_episodes) or once the warm-up has been harvested, so that the first
+    learned action comes from an updated actor. Returns (state, the iteration's update key)."""
     tc = cfg.train
     key, act_key, update_key = jax.random.split(state.key, 3)
     c0 = jnp.asarray(cfg.sim.c0, dtype=jnp.result_type(float))
-    # 1. refill: episode j may start during the warm-up (j < random_episodes) or once the warm-up
-    #    has been harvested, so that the first learned action comes from an updated actor
     free, rank = pool.free_ranks(state.slots)
     index = state.started + rank
     start = free & ((index < tc.random_episodes) | (state.episodes >= tc.random_episodes))
     targets = targets_of(index, state.target_key, cfg, hp.train).astype(c0.dtype)
-    observe = Observation.of(cfg)
-    obs = observe(c0, targets)
+    obs = Observation.of(cfg)(c0, targets)
     actions = choose_actions(act_key, state.agent.actor_params, index, cfg, hp, obs).astype(jnp.float32)
     slots = pool.refill(sim, hp.sim, state.slots, start, index, targets, actions, randomized_robots(index, state, cfg, sim))
-    slot_obs = jnp.where(start[:, None], obs, state.slot_obs)
-    slot_action = jnp.where(start[:, None], actions, state.slot_action)
-    # 2. physics
-    slots, useful = pool.advance(sim, hp.sim, slots, tc.pool_steps)
-    # 3. harvest into the buffer (a masked insert of a variable count, fixed shape)
+    state = state.replace(key=key, started=state.started + jnp.sum(start, dtype=jnp.int32), slots=slots,
+                          slot_obs=jnp.where(start[:, None], obs, state.slot_obs),
+                          slot_action=jnp.where(start[:, None], actions, state.slot_action))
+    return state, update_key
+
+
+def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict,
+                       useful, update_key, demos: Demonstrations | None = None):
+    """Steps 3 and 4 of an iteration, for one agent, after the physics (``useful`` of its steps):
+    harvest up to ``end`` episodes into the buffer (a masked insert of a variable count, fixed
+    shape), then run the updates due (each with a behaviour-cloning batch of ``demos`` if given)."""
+    tc = cfg.train
+    c0 = jnp.asarray(cfg.sim.c0, dtype=jnp.result_type(float))
+    observe = Observation.of(cfg)
+    slots, slot_action = state.slots, state.slot_action
     take = pool.harvest_mask(slots, end - state.episodes)
     records = jax.vmap(sim.record, in_axes=(None, 0))(hp.sim, slots.jumps)
     jump_targets = slots.jumps.target
     valid_action = jnp.all(jnp.isfinite(slot_action), axis=-1)
     transitions = dict(
-        obs=slot_obs, action=jnp.where(valid_action[:, None], slot_action, 0.0).astype(jnp.float32),
+        obs=state.slot_obs, action=jnp.where(valid_action[:, None], slot_action, 0.0).astype(jnp.float32),
         reward=records.reward.astype(jnp.float32), next_obs=observe(records.c_end, jump_targets),
         done=jnp.ones(take.shape, jnp.float32))
     buffer = replay.insert_masked(state.buffer, transitions, take)
     episodes = state.episodes + jnp.sum(take, dtype=jnp.int32)
     slots = slots._replace(index=jnp.where(take, pool.EMPTY, slots.index))
-    # 4. learning
     n_updates = updates_due(episodes, cfg, hp.train) - updates_due(state.episodes, cfg, hp.train)
 
     def update(i, carry):
@@ -205,10 +213,18 @@ def _iteration(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, e
         harvested=sums["harvested"] + jnp.sum(take, dtype=jnp.int32), updates=sums["updates"] + n_updates,
         useful_steps=sums["useful_steps"] + useful, computed_steps=sums["computed_steps"] + take.shape[0] * tc.pool_steps,
         iterations=sums["iterations"] + 1, losses=losses, **extra)
-    state = AgentState(agent=agent, buffer=buffer, key=key, target_key=state.target_key, episodes=episodes,
-                       started=state.started + jnp.sum(start, dtype=jnp.int32), slots=slots,
-                       slot_obs=slot_obs, slot_action=slot_action)
-    return state, sums
+    return state.replace(agent=agent, buffer=buffer, episodes=episodes, slots=slots), sums
+
+
+def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams, end, sums: dict,
+               demos: Demonstrations | None = None):
+    """One pool iteration of every agent (leading axis A): refill the free slots, advance all
+    A x B slots K steps as one flat batch of jumps, harvest up to ``end`` episodes, run the updates
+    due. The per-agent steps are vmapped; the physics is not vmapped over agents (``pool.advance``)."""
+    states, update_keys = jax.vmap(lambda s, h: _refill(sim, cfg, s, h))(states, hps)
+    slots, useful = pool.advance(sim, hps.sim, states.slots, cfg.train.pool_steps)
+    learn = lambda s, h, sm, u, k: _harvest_and_learn(sim, cfg, s, h, end, sm, u, k, demos)
+    return jax.vmap(learn)(states.replace(slots=slots), hps, sums, useful, update_keys)
 
 
 def demo_gap(actor_params, demos: Demonstrations, cfg: RunConfig):
@@ -218,29 +234,37 @@ def demo_gap(actor_params, demos: Demonstrations, cfg: RunConfig):
     return jnp.mean((actions - demos.actions[:256]) ** 2)
 
 
-def train_chunk(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end,
+def train_chunk(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams, end,
                 demos: Demonstrations | None = None):
-    """Trains until exactly ``end`` episodes have been harvested; returns (state, logs).
+    """Trains every agent (states and hparams stacked on a leading axis A) until exactly ``end``
+    episodes have been harvested; returns (states, logs), both per agent.
 
-    ``end`` is traced, so one compiled program serves every chunk of a run. Logs are summed over
-    the chunk's episodes and iterations (``summarize_logs`` turns them into means). ``demos``
-    (shared by every agent) adds behaviour cloning to the actor steps and ``demo_gap`` to the logs.
+    ``end`` is traced, so one compiled program serves every chunk of a run. An agent that has
+    reached ``end`` keeps its state while the others finish (what ``vmap`` of a while loop does,
+    written out so that the physics is traced once for all agents). Logs are summed over the
+    chunk's episodes and iterations (``summarize_logs`` turns them into means). ``demos`` (shared
+    by every agent) adds behaviour cloning to the actor steps and ``demo_gap`` to the logs.
     """
     wide = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     nan = jnp.float32(jnp.nan)
-    sums = dict({k: jnp.zeros((), wide) for k in LOG_SUMS}, harvested=jnp.int32(0), updates=jnp.int32(0),
-                useful_steps=jnp.int32(0), computed_steps=jnp.int32(0), iterations=jnp.int32(0),
-                losses=dict(critic_loss=nan, actor_loss=nan, q_mean=nan),
-                **({} if demos is None else dict(demo_gap=nan)))
+    agents = states.episodes.shape
+    zeros = lambda dtype: jnp.zeros(agents, dtype)
+    sums = dict({k: zeros(wide) for k in LOG_SUMS}, harvested=zeros(jnp.int32), updates=zeros(jnp.int32),
+                useful_steps=zeros(jnp.int32), computed_steps=zeros(jnp.int32), iterations=zeros(jnp.int32),
+                losses=dict(critic_loss=jnp.full(agents, nan), actor_loss=jnp.full(agents, nan), q_mean=jnp.full(agents, nan)),
+                **({} if demos is None else dict(demo_gap=jnp.full(agents, nan))))
     end = jnp.minimum(jnp.asarray(end, jnp.int32), cfg.train.episodes)
 
     def cond(carry):
-        return carry[0].episodes < end
+        return jnp.any(carry[0].episodes < end)
 
     def body(carry):
-        return _iteration(sim, cfg, carry[0], hp, end, carry[1], demos)
+        running = carry[0].episodes < end
+        new = _iteration(sim, cfg, carry[0], hps, end, carry[1], demos)
+        keep = lambda n, o: jnp.where(running.reshape(running.shape + (1,) * (n.ndim - 1)), n, o)
+        return jax.tree.map(keep, new, carry)
 
-    return jax.lax.while_loop(cond, body, (state, sums))
+    return jax.lax.while_loop(cond, body, (states, sums))
 
 
 def summarize_logs(sums) -> dict:
@@ -256,12 +280,17 @@ def summarize_logs(sums) -> dict:
     return logs
 
 
-def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hp: Hparams, targets=None):
-    """Deterministic policy on a target set (default: the 726-point test grid)."""
+def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hps: Hparams, targets=None):
+    """Deterministic policies of A agents (``actor_params`` and ``hps`` stacked on a leading axis)
+    on a target set (default: the 726-point test grid); every result has the leading axis A.
+    The A x N jumps run as one flat batch, each with its agent's simulator parameters."""
     targets = jnp.asarray(test_grid() if targets is None else targets, dtype=jnp.result_type(float))
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
-    actions = greedy_actions(Observation.of(cfg), cfg.td3, actor_params, targets)
-    records = sim.rollout(hp.sim, targets, actions).records
-    rpe = metrics.rpe(records.c_end, targets, c0)
-    summary = dict(metrics.summarize(rpe, targets), mean_reward=jnp.mean(records.reward))
+    actions = jax.vmap(lambda p: greedy_actions(Observation.of(cfg), cfg.td3, p, targets))(actor_params)
+    a, n = actions.shape[:2]
+    per_jump = jax.tree.map(lambda x: jnp.repeat(jnp.asarray(x), n, axis=0), hps.sim)
+    records = sim.rollout(per_jump, jnp.tile(targets, (a, 1)), actions.reshape(a * n, -1)).records
+    records = jax.tree.map(lambda x: x.reshape((a, n) + x.shape[1:]), records)
+    rpe = jax.vmap(lambda c: metrics.rpe(c, targets, c0))(records.c_end)
+    summary = dict(jax.vmap(lambda r: metrics.summarize(r, targets))(rpe), mean_reward=jnp.mean(records.reward, axis=1))
     return dict(actions=actions, records=records, rpe=rpe, summary=summary)

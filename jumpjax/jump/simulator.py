@@ -153,7 +153,9 @@ class Simulator:
     # ---- a fixed batch -------------------------------------------------------------------
     def rollout(self, params: SimParams, targets, actions, perturbation=None) -> Rollout:
         """Runs a batch of jumps to their end: targets (B, 3) and actions (B, 5) in [-1, 1];
-        ``perturbation``: None (nominal), one for every jump, or a batch of B (leading axis)."""
+        ``params`` and ``perturbation``: one for every jump, or a batch of B (leading axis; e.g.
+        the agents of a sweep, each with its own parameters, evaluated as one flat batch);
+        ``perturbation`` None is the nominal robot."""
         targets, actions = _check_batch(targets, actions)
         with self._precision():
             return self._rollout(params, targets, actions, perturbation)
@@ -162,8 +164,12 @@ class Simulator:
         batched = perturbation is not None and jnp.ndim(perturbation.kp) == 1
         if batched and perturbation.kp.shape[0] != targets.shape[0]:
             raise ValueError(f"a batch of {perturbation.kp.shape[0]} perturbations for {targets.shape[0]} jumps")
-        state = jax.vmap(self.reset, in_axes=(None, 0, 0, 0 if batched else None))(params, targets, actions, perturbation)
-        step = jax.vmap(self.step, in_axes=(None, 0))
+        per_jump = jnp.ndim(params.kp) == 1
+        if per_jump and params.kp.shape[0] != targets.shape[0]:
+            raise ValueError(f"a batch of {params.kp.shape[0]} parameter sets for {targets.shape[0]} jumps")
+        p_axis = 0 if per_jump else None
+        state = jax.vmap(self.reset, in_axes=(p_axis, 0, 0, 0 if batched else None))(params, targets, actions, perturbation)
+        step = jax.vmap(self.step, in_axes=(p_axis, 0))
 
         def not_finished(carry):
             state, k = carry
@@ -174,7 +180,7 @@ class Simulator:
             return step(params, state), k + 1
 
         state, loop_steps = jax.lax.while_loop(not_finished, advance, (state, jnp.int32(0)))
-        records = jax.vmap(self.record, in_axes=(None, 0))(params, state)
+        records = jax.vmap(self.record, in_axes=(p_axis, 0))(params, state)
         return Rollout(records, loop_steps)
 
 
