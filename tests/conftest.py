@@ -35,11 +35,15 @@ def sim():
 
 
 @pytest.fixture(scope="session")
-def rollout(sim):
+def jitted_rollout(sim):
+    """jit(sim.rollout), parameters first; compiled once per batch shape (and parameter batching)."""
+    return jax.jit(sim.rollout)
+
+
+@pytest.fixture(scope="session")
+def rollout(jitted_rollout):
     """jit(sim.rollout) with the reference parameters; compiled once per batch shape."""
-    params = SimParams.default()
-    jitted = jax.jit(sim.rollout)
-    return functools.partial(jitted, params)
+    return functools.partial(jitted_rollout, SimParams.default())
 
 
 def feasible_actions(rng, targets, c0=(-0.01303, 0.00229, 0.25252)):

@@ -13,7 +13,9 @@ from jumpjax.jump import pool
 
 @pytest.fixture(scope="module")
 def jumps():
-    targets = diverse_targets(3, seed=4)[:8]
+    """Two front, one back and one vertical jump: four, the batch of test_simulator.py's rollouts,
+    so that the expected records come from a program the persistent cache already holds."""
+    targets = diverse_targets(3, seed=4)[[0, 1, 3, 6]]
     return targets, feasible_actions(np.random.default_rng(4), targets)
 
 

@@ -1,6 +1,7 @@
 """Physics invariants and API behaviour of the batched MJX jump, and its parity with MuJoCo C."""
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
@@ -58,6 +59,26 @@ def test_batched_equals_unbatched(rollout):
         for name, value in single.flat().items():
             np.testing.assert_allclose(np.asarray(batched.flat()[name])[i], np.asarray(value)[0],
                                        rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_per_jump_parameters_equal_one_batch_per_parameter_set(jitted_rollout):
+    """A batch of SimParams (one per jump: the agents of a sweep, evaluated as one flat batch)
+    gives each jump the records of a batch that shares its parameter set; a weaker leg and another
+    landing scale change the outcome (so the comparison can fail), and a batch of the wrong size
+    gets a clear error."""
+    targets, actions = GOOD_JUMPS[:, :3], GOOD_JUMPS[:, 3:]
+    nominal, weak = SimParams.default(), SimParams(kp=7.0, tau_max=6.0, landing_scale=500.0).cast()
+    sets = [nominal, weak, weak, nominal]
+    mixed = jax.tree.map(lambda *xs: jnp.stack(xs), *sets)
+    got = jitted_rollout(mixed, targets, actions).records.flat()
+    shared = {id(p): jitted_rollout(p, targets, actions).records.flat() for p in (nominal, weak)}
+    for i, p in enumerate(sets):
+        for name, value in shared[id(p)].items():
+            np.testing.assert_allclose(np.asarray(got[name])[i], np.asarray(value)[i], rtol=1e-9, atol=1e-9,
+                                       err_msg=f"{name}, jump {i}")
+    assert not np.allclose(shared[id(weak)]["reward"], shared[id(nominal)]["reward"], rtol=1e-3)
+    with pytest.raises(ValueError, match="3 parameter sets for 4 jumps"):
+        jitted_rollout(jax.tree.map(lambda x: jnp.stack([x] * 3), nominal), targets, actions)
 
 
 def test_good_jumps_touch_down_near_their_targets(rollout):

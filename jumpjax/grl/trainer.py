@@ -288,8 +288,9 @@ def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hps: Hparams, targets
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
     actions = jax.vmap(lambda p: greedy_actions(Observation.of(cfg), cfg.td3, p, targets))(actor_params)
     a, n = actions.shape[:2]
-    per_jump = jax.tree.map(lambda x: jnp.repeat(jnp.asarray(x), n, axis=0), hps.sim)
-    records = sim.rollout(per_jump, jnp.tile(targets, (a, 1)), actions.reshape(a * n, -1)).records
+    # each agent's simulator parameters for its N jumps (one agent: one set for all)
+    params = jax.tree.map(lambda x: x[0] if a == 1 else jnp.repeat(x, n, axis=0), hps.sim)
+    records = sim.rollout(params, jnp.tile(targets, (a, 1)), actions.reshape(a * n, -1)).records
     records = jax.tree.map(lambda x: x.reshape((a, n) + x.shape[1:]), records)
     rpe = jax.vmap(lambda c: metrics.rpe(c, targets, c0))(records.c_end)
     summary = dict(jax.vmap(lambda r: metrics.summarize(r, targets))(rpe), mean_reward=jnp.mean(records.reward, axis=1))

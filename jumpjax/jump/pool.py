@@ -47,7 +47,8 @@ def advance(sim: Simulator, params, slots: Slots, steps: int):
     lead = slots.index.shape
     n = slots.index.size
     flat = jax.tree.map(lambda x: x.reshape((n,) + x.shape[len(lead):]), slots.jumps)
-    if len(lead) == 1:
+    if len(lead) == 1 or lead[0] == 1:  # one set of parameters for every jump
+        params = params if len(lead) == 1 else jax.tree.map(lambda x: x[0], params)
         step = jax.vmap(sim.step, in_axes=(None, 0))
     else:  # each agent's parameters, repeated for its B jumps
         params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.reshape(x, x.shape + (1,)), lead).reshape(n), params)
