@@ -1,5 +1,7 @@
 """The continuous jump pool: the same jumps as a fixed batch, none lost or duplicated."""
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -61,3 +63,33 @@ def test_masked_insert_equals_inserting_the_masked_ones_in_order(capacity, start
     none = replay.insert_masked(buffer, batch, jnp.zeros(7, bool))
     for a, b in zip(jax.tree.leaves(none), jax.tree.leaves(buffer)):
         np.testing.assert_array_equal(a, b)
+
+
+class _Counter(NamedTuple):
+    """A stand-in for a jump: ``value`` grows by the jump's kp each step until ``done``."""
+    value: jax.Array
+    left: jax.Array  # steps until the jump ends
+
+    @property
+    def done(self):
+        return self.left <= 0
+
+
+class _CountingSim:
+    def step(self, params, jump):
+        return _Counter(jnp.where(jump.done, jump.value, jump.value + params.kp), jump.left - 1)
+
+
+@pytest.mark.parametrize("agents", [1, 3])
+def test_advance_gives_each_agents_slots_that_agents_parameters(agents):
+    """Slots (A, B) step as one flat batch of A x B jumps: each jump gets its own agent's SimParams,
+    and the useful steps are counted per agent (those taken before a jump ended)."""
+    left = np.array([[0, 2, 5, 9], [3, 3, 1, 0], [7, 0, 4, 2]])[:agents]
+    slots = pool.Slots(_Counter(jnp.zeros(left.shape), jnp.asarray(left)), jnp.zeros(left.shape, jnp.int32))
+    kp = np.array([10.0, 8.0, 0.5])[:agents]
+    params = jax.tree.map(lambda x: jnp.full(agents, x), SimParams.default()).replace(kp=jnp.asarray(kp))  # stacked per agent
+    out, useful = pool.advance(_CountingSim(), params, slots, 4)
+    taken = np.minimum(left, 4)  # steps a jump takes before it ends, within the K = 4
+    np.testing.assert_allclose(np.asarray(out.jumps.value), taken * kp[:, None])
+    np.testing.assert_array_equal(np.asarray(useful), taken.sum(axis=1))
+    np.testing.assert_array_equal(np.asarray(out.jumps.left), left - 4)

@@ -249,6 +249,15 @@ def test_sweep_equals_separate_runs(tmp_path):
         np.testing.assert_array_equal(single.state.slots.index[0], swept.state.slots.index[i])
     actor = lambda e, i: np.asarray(jax.tree.leaves(e.state.agent.actor_params)[0][i])
     assert not np.allclose(actor(swept, 0), actor(swept, 1))
+    # the two-agent evaluation (one flat batch of 2 x 24 jumps) scores each agent as the one-agent
+    # program scores that agent alone
+    both = jax.device_get(swept._programs(swept.state)[1](swept.state.agent.actor_params, swept.hparams))
+    alone = single._programs(single.state)[1]
+    for i in range(2):
+        pick = lambda tree: jax.tree.map(lambda x: x[i:i + 1], tree)
+        one = jax.device_get(alone(pick(swept.state.agent.actor_params), pick(swept.hparams)))
+        np.testing.assert_allclose(both["mean_reward"][i], one["mean_reward"][0], rtol=1e-4)
+    assert abs(both["mean_reward"][0] - both["mean_reward"][1]) > 1e-3 * abs(both["mean_reward"][1])
 
 
 def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path):
