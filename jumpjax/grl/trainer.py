@@ -9,8 +9,8 @@ warm-up). ``train_chunk`` loops until an exact episode count; the host sees the 
 between chunks. With oracle demonstrations (``train.demonstrations``) every actor step also
 clones a batch of them (``td3.bc_weight``). Every function is pure in (``AgentState``, ``Hparams``).
 Seeds and sweeps stack agents on a leading axis: the per-agent steps are vmapped over it, and
-the physics of all agents' slots runs as one flat batch (``pool.advance``), which halves the
-tracing of a program.
+the physics of all agents' slots runs as one flat batch (``pool.advance``), which shortens the
+tracing of a program (BENCHMARKS.md "Start-up").
 """
 
 from __future__ import annotations

@@ -41,8 +41,8 @@ def advance(sim: Simulator, params, slots: Slots, steps: int):
 
     ``slots`` may carry a leading agents axis, (A, B) slots with one ``params`` per agent (leading
     axis A), useful steps then per agent. The A x B jumps are stepped as one flat batch: a step
-    traced under one ``vmap`` costs half the tracing of a step under two, or of a scan vmapped
-    over agents (the tiny preset's chunk: 10.4 s of tracing against 4.3 s for one agent).
+    traced under one ``vmap`` costs less tracing than under two, or than a scan vmapped over
+    agents (BENCHMARKS.md "Start-up": the tiny chunk's trace 10-11 s before, 6-9 s after).
     """
     lead = slots.index.shape
     n = slots.index.size
