@@ -25,7 +25,7 @@ from jumpjax.task import metrics
 from jumpjax.jump import perturbation, pool, reward
 from jumpjax.jump.config import SimParams
 from jumpjax.runs.run_config import RunConfig, TrainParams
-from jumpjax.jump.simulator import Simulator
+from jumpjax.jump.simulator import Simulator, params_per_jump
 from jumpjax.grl.demonstrations import DEMO_STREAM, Demonstrations
 from jumpjax.grl.observation import ACT_DIM, OBS_DIM, Observation, greedy_actions
 from jumpjax.task.targets import sample_training_targets, test_grid
@@ -247,12 +247,11 @@ def train_chunk(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams
     """
     wide = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     nan = jnp.float32(jnp.nan)
-    agents = states.episodes.shape
-    zeros = lambda dtype: jnp.zeros(agents, dtype)
-    sums = dict({k: zeros(wide) for k in LOG_SUMS}, harvested=zeros(jnp.int32), updates=zeros(jnp.int32),
-                useful_steps=zeros(jnp.int32), computed_steps=zeros(jnp.int32), iterations=zeros(jnp.int32),
-                losses=dict(critic_loss=jnp.full(agents, nan), actor_loss=jnp.full(agents, nan), q_mean=jnp.full(agents, nan)),
-                **({} if demos is None else dict(demo_gap=jnp.full(agents, nan))))
+    sums = dict({k: jnp.zeros((), wide) for k in LOG_SUMS}, harvested=jnp.int32(0), updates=jnp.int32(0),
+                useful_steps=jnp.int32(0), computed_steps=jnp.int32(0), iterations=jnp.int32(0),
+                losses=dict(critic_loss=nan, actor_loss=nan, q_mean=nan),
+                **({} if demos is None else dict(demo_gap=nan)))
+    sums = jax.tree.map(lambda x: jnp.broadcast_to(x, states.episodes.shape), sums)  # one set per agent
     end = jnp.minimum(jnp.asarray(end, jnp.int32), cfg.train.episodes)
 
     def cond(carry):
@@ -288,9 +287,7 @@ def evaluate(sim: Simulator, cfg: RunConfig, actor_params, hps: Hparams, targets
     c0 = jnp.asarray(cfg.sim.c0, dtype=targets.dtype)
     actions = jax.vmap(lambda p: greedy_actions(Observation.of(cfg), cfg.td3, p, targets))(actor_params)
     a, n = actions.shape[:2]
-    # each agent's simulator parameters for its N jumps (one agent: one set for all)
-    params = jax.tree.map(lambda x: x[0] if a == 1 else jnp.repeat(x, n, axis=0), hps.sim)
-    records = sim.rollout(params, jnp.tile(targets, (a, 1)), actions.reshape(a * n, -1)).records
+    records = sim.rollout(params_per_jump(hps.sim, a, n), jnp.tile(targets, (a, 1)), actions.reshape(a * n, -1)).records
     records = jax.tree.map(lambda x: x.reshape((a, n) + x.shape[1:]), records)
     rpe = jax.vmap(lambda c: metrics.rpe(c, targets, c0))(records.c_end)
     summary = dict(jax.vmap(lambda r: metrics.summarize(r, targets))(rpe), mean_reward=jnp.mean(records.reward, axis=1))

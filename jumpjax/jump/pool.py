@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from jumpjax.jump import perturbation
-from jumpjax.jump.simulator import JumpState, Simulator
+from jumpjax.jump.simulator import JumpState, Simulator, params_axis, params_per_jump
 
 EMPTY = -1  # slot index of a slot that holds no jump
 
@@ -47,12 +47,9 @@ def advance(sim: Simulator, params, slots: Slots, steps: int):
     lead = slots.index.shape
     n = slots.index.size
     flat = jax.tree.map(lambda x: x.reshape((n,) + x.shape[len(lead):]), slots.jumps)
-    if len(lead) == 1 or lead[0] == 1:  # one set of parameters for every jump
-        params = params if len(lead) == 1 else jax.tree.map(lambda x: x[0], params)
-        step = jax.vmap(sim.step, in_axes=(None, 0))
-    else:  # each agent's parameters, repeated for its B jumps
-        params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.reshape(x, x.shape + (1,)), lead).reshape(n), params)
-        step = jax.vmap(sim.step, in_axes=(0, 0))
+    if len(lead) == 2:  # each agent's parameters for its B jumps
+        params = params_per_jump(params, *lead)
+    step = jax.vmap(sim.step, in_axes=(params_axis(params), 0))
 
     def one(jumps, _):
         return step(params, jumps), ~jumps.done

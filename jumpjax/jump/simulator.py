@@ -66,6 +66,20 @@ def contact_force(data):
     return data.qfrc_constraint[..., :3]
 
 
+def params_per_jump(params: SimParams, agents: int, jumps_per_agent: int) -> SimParams:
+    """The ``SimParams`` of ``agents`` agents (leading axis A) for their A x n jumps in agent-major
+    order, a batch that ``Simulator.rollout`` and ``step`` take; one agent's set stays one set
+    (scalars), shared by all its jumps."""
+    if agents == 1:
+        return jax.tree.map(lambda x: x[0], params)
+    return jax.tree.map(lambda x: jnp.repeat(x, jumps_per_agent, axis=0), params)
+
+
+def params_axis(params: SimParams):
+    """``vmap`` axis of ``params`` over a batch of jumps: 0 for one set per jump, None for one set."""
+    return 0 if jnp.ndim(params.kp) == 1 else None
+
+
 class Simulator:
     """MJX engine for a ``SimConfig``.
 
@@ -164,10 +178,9 @@ class Simulator:
         batched = perturbation is not None and jnp.ndim(perturbation.kp) == 1
         if batched and perturbation.kp.shape[0] != targets.shape[0]:
             raise ValueError(f"a batch of {perturbation.kp.shape[0]} perturbations for {targets.shape[0]} jumps")
-        per_jump = jnp.ndim(params.kp) == 1
-        if per_jump and params.kp.shape[0] != targets.shape[0]:
+        p_axis = params_axis(params)
+        if p_axis == 0 and params.kp.shape[0] != targets.shape[0]:
             raise ValueError(f"a batch of {params.kp.shape[0]} parameter sets for {targets.shape[0]} jumps")
-        p_axis = 0 if per_jump else None
         state = jax.vmap(self.reset, in_axes=(p_axis, 0, 0, 0 if batched else None))(params, targets, actions, perturbation)
         step = jax.vmap(self.step, in_axes=(p_axis, 0))
 
