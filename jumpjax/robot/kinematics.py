@@ -238,6 +238,12 @@ def _solve3_scalar(xp, a, b):
     return [det(m) / d for m in cols]
 
 
+# Unrolled copies of the fused IK iteration per loop trip, by backend: on a GPU they save kernel
+# launches; on the CPU they save nothing at run time and lengthen the XLA compile of every program
+# with the numeric IK (BENCHMARKS.md "Start-up"), so the loop stays rolled there.
+IK_UNROLL = {"gpu": 20, "cuda": 20, "rocm": 20}
+
+
 def _fori_loop(xp, n, body, carry, stop_early=False):
     """``n`` steps of ``body`` on ``carry = (value, done)``, leaving once ``done`` where the backend
     allows it: a plain loop under numpy; under jax a ``while_loop`` (``stop_early``) or a
@@ -256,7 +262,7 @@ def _fori_loop(xp, n, body, carry, stop_early=False):
             return i + 1, body(i, inner)
 
         return jax.lax.while_loop(lambda state: (state[0] < n) & ~state[1][1], step, (0, carry))[1]
-    return jax.lax.fori_loop(0, n, body, carry, unroll=20)  # fused bodies: fewer GPU kernel launches
+    return jax.lax.fori_loop(0, n, body, carry, unroll=IK_UNROLL.get(jax.default_backend(), 1))
 
 
 def damped_pinv_apply(xp, jac, v, damping=1e-6):
