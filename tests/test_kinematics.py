@@ -80,14 +80,17 @@ def test_settled_initial_state_is_near_the_reference_c0():
     assert abs(foot[2] - monopod.foot_radius) < 2e-4  # standing on the ground
 
 
-def test_numeric_ik_leaving_early_changes_nothing(model):
+@pytest.mark.parametrize("unroll", [1, 20])  # the CPU's and the GPU's kinematics.IK_UNROLL
+def test_numeric_ik_leaving_early_changes_nothing(model, monkeypatch, unroll):
     """The numeric IK's three loops agree: numpy's (leaves once converged), jax's fixed count (a
-    converged solve stays frozen) and jax's ``stop_early`` while-loop, on reachable points (a few
-    steps) and on the straight-leg singularity. An unreachable point runs all 200 steps
-    unconverged under each; those steps are chaotic in round-off, so only its flag is compared."""
+    converged solve stays frozen; rolled or unrolled) and jax's ``stop_early`` while-loop, on
+    reachable points (a few steps) and on the straight-leg singularity. An unreachable point runs
+    all 200 steps unconverged under each; those steps are chaotic in round-off, so only its flag
+    is compared."""
     import jax
     import jax.numpy as jnp
 
+    monkeypatch.setattr(kin, "IK_UNROLL", {jax.default_backend(): unroll})
     geo = kin.LegGeometry.from_model(model)
     q0 = Q0[3:]
     rng = np.random.default_rng(3)

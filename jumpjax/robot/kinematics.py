@@ -181,7 +181,7 @@ def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, 
     A converged (or stuck) solve is frozen, so the iterations after it change nothing. The numpy
     loop always leaves then; under jax ``stop_early`` leaves too (a ``while_loop``: for one solve
     at a time, as in the MuJoCo C engine's compiled controller), otherwise all ``iterations`` run
-    (a fused, partly unrolled ``fori_loop``: for batches, where some solve always runs to the end).
+    (a fused ``fori_loop``, unrolled on a GPU: for batches, where some solve always runs to the end).
     """
 
     def body(_, carry):
