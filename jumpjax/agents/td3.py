@@ -12,6 +12,7 @@ over that axis, so both modes share one code path.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Literal
 
 import flax.linen as nn
@@ -176,8 +177,10 @@ def _descend(tx, grads, opt_state, params, lr):
     return params, opt_state
 
 
+@functools.partial(jax.jit, static_argnames=("cfg", "obs_dim", "act_dim"))
 def init(key: jax.Array, cfg: TD3Config, obs_dim: int, act_dim: int) -> TD3State:
-    """Fresh agent; target networks start as copies of the online networks."""
+    """Fresh agent; target networks start as copies of the online networks. Compiled as one
+    program: op by op, flax's initialisers compile a small program per layer shape."""
     actor_key, critic_key = jax.random.split(key)
     obs = jnp.zeros((obs_dim,))
     action = jnp.zeros((act_dim,))

@@ -79,7 +79,8 @@ class _Compiling:
 
 
 def _stack(trees):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+    """Stacks the agents' trees on the host (jnp.stack would compile one program per leaf shape)."""
+    return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
 
 
 class Experiment:
@@ -141,7 +142,11 @@ class Experiment:
 
     # ---- state and checkpoints ---------------------------------------------------------
     def initial_state(self):
-        return self._place(_stack([trainer.init_agent(self.sim, a.seed, self.cfg) for a in self.agents]))
+        """The agents' fresh states, stacked, from one compiled program: run op by op, the flax and
+        MJX initialisers compile dozens of small programs (the tiny preset: 14 s against 6 s)."""
+        seeds = np.asarray([a.seed for a in self.agents], np.int64 if jax.config.jax_enable_x64 else np.int32)
+        init = jax.jit(jax.vmap(lambda seed: trainer.init_agent(self.sim, seed, self.cfg)))
+        return self._place(init(seeds))
 
     def checkpoint_steps(self) -> list[int]:
         return self.run.checkpoint_steps()
@@ -150,7 +155,7 @@ class Experiment:
         return self.run.latest_checkpoint()
 
     def restore(self, step: int):
-        like = trainer.init_agent(self.sim, 0, self.cfg)
+        like = jax.eval_shape(lambda: trainer.init_agent(self.sim, 0, self.cfg))  # shapes only
         states = [checkpoint.restore(self.run.checkpoint_dir(i), step, like)
                   for i in range(len(self.agents))]
         state = _stack(states)
