@@ -308,6 +308,24 @@ def test_sharded_seeds_equal_the_single_device_run(tmp_path):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)
 
 
+def test_initial_state_is_each_seeds_own_agent_built_alone(tmp_path):
+    """The agents' fresh states come from one compiled vmap over their keys; each must equal the
+    agent built op by op from its seed alone (any Python int seed: one beyond 32 bits too). The
+    empty slots' settled physics may differ in round-off only (it is replaced at the first refill)."""
+    seeds = [3, 2**40 + 7]
+    experiment = Experiment.create(make_config("tiny", ["train.batch_jumps=2"]), str(tmp_path / "init"), seeds, sweep_grid([]))
+    state = jax.device_get(experiment.initial_state())
+    for i, seed in enumerate(seeds):
+        alone = jax.device_get(trainer.init_agent(experiment.sim, seed, experiment.cfg))
+        exact = lambda tree: jax.tree_util.tree_flatten_with_path(tree)[0]
+        for (path, a), b in zip(exact((alone.agent, alone.buffer, alone.key, alone.target_key)),
+                                jax.tree.leaves((state.agent, state.buffer, state.key, state.target_key))):
+            np.testing.assert_array_equal(np.asarray(b)[i], np.asarray(a), err_msg=jax.tree_util.keystr(path))
+        for a, b in zip(jax.tree.leaves(alone.slots), jax.tree.leaves(state.slots)):
+            np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=0, atol=1e-12)
+    assert not np.array_equal(np.asarray(state.key[0]), np.asarray(state.key[1]))
+
+
 def test_one_agent_program_matches_agent_0_of_two_to_round_off(tmp_path):
     """Batch equals unbatched, in the accurate float64 mode: the 48 warm-up jumps of seed 0 alone
     and of seed 0 beside seed 1 are the same (target, action) pairs and land to round-off (a

@@ -143,10 +143,10 @@ class Experiment:
     # ---- state and checkpoints ---------------------------------------------------------
     def initial_state(self):
         """The agents' fresh states, stacked, from one compiled program: run op by op, the flax and
-        MJX initialisers compile dozens of small programs (the tiny preset: 14 s against 6 s)."""
-        seeds = np.asarray([a.seed for a in self.agents], np.int64 if jax.config.jax_enable_x64 else np.int32)
-        init = jax.jit(jax.vmap(lambda seed: trainer.init_agent(self.sim, seed, self.cfg)))
-        return self._place(init(seeds))
+        MJX initialisers compile dozens of small programs (a tiny run starts about 7 s later)."""
+        keys = np.stack([np.asarray(jax.random.PRNGKey(a.seed)) for a in self.agents])  # any int seed, as before
+        init = jax.jit(jax.vmap(lambda key: trainer.init_agent_from_key(self.sim, key, self.cfg)))
+        return self._place(init(keys))
 
     def checkpoint_steps(self) -> list[int]:
         return self.run.checkpoint_steps()

@@ -81,7 +81,12 @@ def buffer_capacity(cfg: RunConfig) -> int:
 
 
 def init_agent(sim: Simulator, seed: int, cfg: RunConfig) -> AgentState:
-    key = jax.random.PRNGKey(seed)
+    return init_agent_from_key(sim, jax.random.PRNGKey(seed), cfg)
+
+
+def init_agent_from_key(sim: Simulator, key: jax.Array, cfg: RunConfig) -> AgentState:
+    """The fresh state of the agent of ``key`` (``jax.random.PRNGKey(seed)``): traceable, so that
+    several agents are built by one compiled ``vmap``."""
     agent_key, target_key, key = jax.random.split(key, 3)
     slots = cfg.train.batch_jumps
     return AgentState(
