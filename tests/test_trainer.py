@@ -315,11 +315,10 @@ def test_initial_state_is_each_seeds_own_agent_built_alone(tmp_path):
     seeds = [3, 2**40 + 7]
     experiment = Experiment.create(make_config("tiny", ["train.batch_jumps=2"]), str(tmp_path / "init"), seeds, sweep_grid([]))
     state = jax.device_get(experiment.initial_state())
+    learned = lambda s: (s.agent, s.buffer, s.key, s.target_key)  # everything but the empty slots
     for i, seed in enumerate(seeds):
         alone = jax.device_get(trainer.init_agent(experiment.sim, seed, experiment.cfg))
-        exact = lambda tree: jax.tree_util.tree_flatten_with_path(tree)[0]
-        for (path, a), b in zip(exact((alone.agent, alone.buffer, alone.key, alone.target_key)),
-                                jax.tree.leaves((state.agent, state.buffer, state.key, state.target_key))):
+        for (path, a), b in zip(jax.tree_util.tree_flatten_with_path(learned(alone))[0], jax.tree.leaves(learned(state))):
             np.testing.assert_array_equal(np.asarray(b)[i], np.asarray(a), err_msg=jax.tree_util.keystr(path))
         for a, b in zip(jax.tree.leaves(alone.slots), jax.tree.leaves(state.slots)):
             np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=0, atol=1e-12)

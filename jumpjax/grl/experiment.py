@@ -142,8 +142,8 @@ class Experiment:
 
     # ---- state and checkpoints ---------------------------------------------------------
     def initial_state(self):
-        """The agents' fresh states, stacked, from one compiled program: run op by op, the flax and
-        MJX initialisers compile dozens of small programs (a tiny run starts about 7 s later)."""
+        """The agents' fresh states, stacked, from one compiled program. Run op by op, the flax and
+        MJX initialisers compiled dozens of small programs, and a tiny run started about 7 s later."""
         keys = np.stack([np.asarray(jax.random.PRNGKey(a.seed)) for a in self.agents])  # any int seed, as before
         init = jax.jit(jax.vmap(lambda key: trainer.init_agent_from_key(self.sim, key, self.cfg)))
         return self._place(init(keys))
