@@ -29,6 +29,22 @@ from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
 from jumpjax.jump import planner, reward  # noqa: E402
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "cpu_seconds(n): a test file's rough CPU cost on CI (scheduling only)")
+    # xdist's loadfile sends whole files to the workers, by default those with the most tests first;
+    # on two workers a long file sent last decides the wall clock, so the costliest start first
+    if getattr(config.option, "loadscopereorder", False):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(config, items):
+    """Files marked ``cpu_seconds`` first, costliest first; each file's tests keep their order."""
+    def cost(item):
+        marker = item.get_closest_marker("cpu_seconds")
+        return -marker.args[0] if marker else 0
+    items.sort(key=cost)
+
+
 @pytest.fixture(scope="session")
 def sim():
     return Simulator(SimConfig())

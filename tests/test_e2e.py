@@ -24,6 +24,8 @@ from jumpjax.e2e.run import E2ERunDir, Trainer, is_e2e_run
 from jumpjax.robot.description import MJCF_PATH, Q0
 from jumpjax.runs import checkpoint
 
+pytestmark = pytest.mark.cpu_seconds(250)  # scheduling only (conftest.py)
+
 N = 4
 # §7, written out here independently of the package's constants
 W_UNILATERAL, W_FRICTION, W_FALL, W_RANGE, W_TORQUE, W_NO_TD, W_SMOOTH = 1000, 0.1, 10, 0.01, 1000, 10, 0.5

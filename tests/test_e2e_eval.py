@@ -17,6 +17,8 @@ from jumpjax.e2e import config as e2e_config, evaluate
 from jumpjax.e2e.run import E2ERunDir, is_e2e_run
 from jumpjax.runs import checkpoint
 
+pytestmark = pytest.mark.cpu_seconds(100)  # scheduling only (conftest.py)
+
 TARGETS = np.array([[0.1, 0.0, 0.25], [-0.05, 0.05, 0.3]])
 
 

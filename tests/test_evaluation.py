@@ -19,6 +19,8 @@ from jumpjax.evaluation.policy import Policy
 from jumpjax.runs.run_config import make_config
 from jumpjax.task.targets import load_targets
 
+pytestmark = pytest.mark.cpu_seconds(90)  # scheduling only (conftest.py)
+
 TARGETS = "random:6:0"  # one small batch shape, compiled once for every MJX evaluation here
 
 

@@ -11,6 +11,8 @@ from jumpjax.baselines import fddp  # noqa: E402
 from jumpjax.jump.model import MJCF_PATH, Q0, load  # noqa: E402
 from conftest import load_bench_fddp
 
+pytestmark = pytest.mark.cpu_seconds(45)  # scheduling only (conftest.py)
+
 
 @pytest.fixture(scope="module")
 def robot():

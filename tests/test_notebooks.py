@@ -14,6 +14,8 @@ nbformat = pytest.importorskip("nbformat", reason="nbformat is not installed (pi
 nbclient = pytest.importorskip("nbclient", reason="nbclient is not installed (pip install -e '.[dev]')")
 pytest.importorskip("ipykernel", reason="ipykernel is not installed (pip install -e '.[dev]')")
 
+pytestmark = pytest.mark.cpu_seconds(130)  # scheduling only (conftest.py)
+
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 CELL_TIMEOUT_S = 600
 

@@ -8,6 +8,8 @@ import pytest
 from jumpjax.evaluation import oracle
 from jumpjax.task import metrics, targets
 
+pytestmark = pytest.mark.cpu_seconds(160)  # scheduling only (conftest.py)
+
 POPULATION, ITERATIONS, ELITES = 8, 3, 2
 
 

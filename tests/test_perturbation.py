@@ -11,6 +11,8 @@ from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import load
 from jumpjax.jump.simulator import Simulator
 
+pytestmark = pytest.mark.cpu_seconds(55)  # scheduling only (conftest.py)
+
 CFG = SimConfig(ik="closed_form")  # the closed-form IK: fast, and the perturbations act on the physics alone
 TARGET = np.array([0.5, 0.0, 0.3])
 ACTION = np.zeros(5)

@@ -12,6 +12,8 @@ from jumpjax import SimParams
 from jumpjax.agents import replay
 from jumpjax.jump import pool
 
+pytestmark = pytest.mark.cpu_seconds(70)  # scheduling only (conftest.py)
+
 
 @pytest.fixture(scope="module")
 def jumps():

@@ -18,6 +18,8 @@ from jumpjax.jump import mujoco_c
 from jumpjax.jump.model import load
 from jumpjax.runs.run_config import make_config
 
+pytestmark = pytest.mark.cpu_seconds(140)  # scheduling only (conftest.py)
+
 # reference-implementation.md, §2-§6 (values of the authors' code)
 WEIGHTS = [1000.0, 0.1, 10.0, 0.01, 1000.0, 30.0, 100.0, 100.0, 10.0]
 MU = 0.8

@@ -11,6 +11,8 @@ from jumpjax import SimConfig, SimParams, Simulator
 from jumpjax.jump import controller, episode, mujoco_c
 from jumpjax.jump.model import Q0, load
 
+pytestmark = pytest.mark.cpu_seconds(300)  # scheduling only (conftest.py)
+
 GOOD_JUMPS = np.array([  # (target, action) pairs found by CEM on the batched simulator (landing gap in mm)
     [0.30, 0.00, 0.30, 0.7898, 0.0515, 0.5233, -0.3584, -0.2423],  # 4.3
     [-0.25, 0.10, 0.28, 0.2736, -0.1126, -0.0317, -0.8787, -0.2611],  # 6.1

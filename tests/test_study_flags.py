@@ -12,6 +12,8 @@ from jumpjax.agents import td3
 from jumpjax.grl import trainer
 from jumpjax.runs.run_config import apply_overrides, from_dict, make_config, to_dict
 
+pytestmark = pytest.mark.cpu_seconds(40)  # scheduling only (conftest.py)
+
 OBS_DIM, ACT_DIM, HIDDEN, BATCH = 6, 5, 4, 16
 PLAIN = td3.TD3Config(hidden=HIDDEN)
 NORMED = td3.TD3Config(hidden=HIDDEN, critic_layernorm=True)

@@ -13,6 +13,8 @@ import pytest
 
 from jumpjax.agents import td3
 
+pytestmark = pytest.mark.cpu_seconds(65)  # scheduling only (conftest.py)
+
 HIDDEN = 4
 BATCH = 16
 ADAM_B1, ADAM_B2, ADAM_EPS = 0.9, 0.999, 1e-8

@@ -19,6 +19,8 @@ from jumpjax.runs import checkpoint
 from jumpjax.grl.experiment import Experiment
 from jumpjax.runs.run_config import apply_overrides, make_config, sweep_grid
 
+pytestmark = pytest.mark.cpu_seconds(800)  # scheduling only (conftest.py)
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -182,7 +184,7 @@ def test_one_compiled_program_per_configuration_and_process(tmp_path):
     sweep tests check: they run on shared programs.)"""
     def key(name, overrides=(), sweep=("td3.lr=1e-4,1e-3",)):
         e = Experiment.create(make_config("tiny", list(overrides)), str(tmp_path / name), [0], sweep_grid(list(sweep)))
-        return e._program_key(e.initial_state())
+        return e._program_key(e.state_shapes())
     base = key("a")
     assert key("b", sweep=("td3.lr=3e-4,1e-2",)) == base
     assert key("b2", ["td3.lr=1e-3", "sim.kp=12"]) == base
@@ -231,10 +233,15 @@ def test_resume_keeps_the_saved_precision(tmp_path):
     assert not train_cli._saved_float32(str(tmp_path / "missing"))
 
 
-def test_sweep_equals_separate_runs(tmp_path):
-    # the tiny preset's programs (stopped at 96 episodes): the single run's is the resume test's,
-    # the two-agent one the sharded test's unsharded run
-    swept, _ = _run(tmp_path, "sweep", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The tiny preset's two-agent program: a learning-rate sweep stopped at 96 episodes, which the
+    sweep, behaviour-cloning and sharding tests compare against."""
+    return _run(tmp_path_factory.mktemp("runs"), "sweep", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)[0]
+
+
+def test_sweep_equals_separate_runs(tmp_path, swept):
+    # the tiny preset's programs (stopped at 96 episodes): the single run's is the resume test's
     for i, lr in [(1, "1e-3")]:  # the second member (the first shares every default, so it says less)
         single, _ = _run(tmp_path, f"single{i}", overrides=[f"td3.lr={lr}"], stop_after=96)
         # a jump whose foot hops amplifies the round-off between the vmapped and the single
@@ -260,7 +267,7 @@ def test_sweep_equals_separate_runs(tmp_path):
     assert abs(both["mean_reward"][0] - both["mean_reward"][1]) > 1e-3 * abs(both["mean_reward"][1])
 
 
-def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path):
+def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path, swept):
     """Hand-made demonstrations (one fixed action on 64 training targets) and td3.bc_weight swept
     in one program: weight 0 trains as plain GRL does (the lr = 1e-3 member of the sweep test's
     program), a large weight pulls the actor's actions towards the demonstrated one. The run keeps
@@ -275,9 +282,8 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path):
                                    episodes=0, seconds=0.0), {})
     cloned, _ = _run(tmp_path, "cloned", overrides=[f"train.demonstrations={path}"],
                      sweep=["td3.lr=1e-3", "td3.bc_weight=0,100"], stop_after=96)
-    plain, _ = _run(tmp_path, "plain", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)
     learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
-    for a, b in zip(learned(cloned), learned(plain)):  # another program: round-off may differ
+    for a, b in zip(learned(cloned), learned(swept)):  # another program: round-off may differ
         np.testing.assert_allclose(np.asarray(a[0], float), np.asarray(b[1], float), rtol=1e-5, atol=1e-6)
     gaps = []
     for agent in range(2):
@@ -293,16 +299,15 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path):
     np.testing.assert_array_equal(np.asarray(again.demos.actions), np.tile(shown, (64, 1)).astype(np.float32))
 
 
-def test_sharded_seeds_equal_the_single_device_run(tmp_path):
+def test_sharded_agents_equal_the_single_device_run(tmp_path, swept):
     """Two agents on two forced host devices give the per-agent results of the unsharded run."""
-    _run(tmp_path, "unsharded", seeds=(0, 1))
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", PYTHONPATH=ROOT)
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--seeds", "2",
-                          "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--sweep", "td3.lr=1e-4,1e-3",
+                          "--stop-after", "96", "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
                          env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.load(open(tmp_path / "sharded" / "config.json"))["environment"]["device_count"] == 2
-    a = json.load(open(tmp_path / "unsharded" / "result.json"))["eval"]
+    a = json.load(open(os.path.join(swept.run_dir, "result.json")))["eval"]
     b = json.load(open(tmp_path / "sharded" / "result.json"))["eval"]
     for key in ("front_mean_rpe", "back_mean_rpe", "n_feasible"):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)

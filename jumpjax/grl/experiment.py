@@ -144,9 +144,17 @@ class Experiment:
     def initial_state(self):
         """The agents' fresh states, stacked, from one compiled program. Run op by op, the flax and
         MJX initialisers compiled dozens of small programs, and a tiny run started about 7 s later."""
-        keys = np.stack([np.asarray(jax.random.PRNGKey(a.seed)) for a in self.agents])  # any int seed, as before
-        init = jax.jit(jax.vmap(lambda key: trainer.init_agent_from_key(self.sim, key, self.cfg)))
-        return self._place(init(keys))
+        return self._place(jax.jit(self._init)(self._keys()))
+
+    def state_shapes(self):
+        """The shapes and dtypes of ``initial_state()``, traced but not compiled or run."""
+        return jax.eval_shape(self._init, self._keys())
+
+    def _keys(self):
+        return np.stack([np.asarray(jax.random.PRNGKey(a.seed)) for a in self.agents])  # any int seed, as before
+
+    def _init(self, keys):
+        return jax.vmap(lambda key: trainer.init_agent_from_key(self.sim, key, self.cfg))(keys)
 
     def checkpoint_steps(self) -> list[int]:
         return self.run.checkpoint_steps()
