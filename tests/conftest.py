@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
+from jumpjax.jump.simulator import rollout_in_batches  # noqa: E402
 from jumpjax.jump import planner, reward  # noqa: E402
 
 
@@ -56,10 +57,18 @@ def jitted_rollout(sim):
     return jax.jit(sim.rollout)
 
 
+# Every test that runs jumps with the reference parameters through ``rollout`` runs them ROLLOUT_BATCH
+# at a time (padded), so one compiled program serves the simulator, pool, oracle and replay tests
+# (each other batch size is 20-40 s of XLA compile on CI's CPU; batches of 4 cost about 20 % more
+# run time than one batch of 48)
+ROLLOUT_BATCH = 4
+
+
 @pytest.fixture(scope="session")
 def rollout(jitted_rollout):
-    """jit(sim.rollout) with the reference parameters; compiled once per batch shape."""
-    return functools.partial(jitted_rollout, SimParams.default())
+    """The reference parameters' jumps, ROLLOUT_BATCH at a time through one compiled program."""
+    one_batch = functools.partial(jitted_rollout, SimParams.default())
+    return lambda targets, actions: rollout_in_batches(one_batch, targets, actions, ROLLOUT_BATCH)
 
 
 def feasible_actions(rng, targets, c0=(-0.01303, 0.00229, 0.25252)):

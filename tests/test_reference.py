@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from conftest import ROLLOUT_BATCH
 from jumpjax import SimConfig, SimParams
 from jumpjax.evaluation import reference_replay
 from jumpjax.jump import mujoco_c
@@ -265,7 +266,8 @@ def test_replay_of_the_authors_100k_jumps_lands_near_gazebo(mode):
     subset = np.sort(np.r_[np.nonzero(aborted)[0][::4], np.nonzero(~aborted)[0][::10]])
     assert len(subset) >= 60
     cfg = SimConfig().accurate() if mode == "accurate" else SimConfig().fast()
-    ours = reference_replay.run(reference, "mjx", cfg, SimParams.default(np.float64), subset)
+    # batches of 4: the accurate mode's program is the other test files' (conftest.ROLLOUT_BATCH)
+    ours = reference_replay.run(reference, "mjx", cfg, SimParams.default(np.float64), subset, batch=ROLLOUT_BATCH)
     result = reference_replay.compare(reference, ours, subset)
     np.testing.assert_array_equal(ours["aborted"], aborted[subset])
     assert result["gap_median_cm"] < 3.5, result

@@ -1,5 +1,7 @@
 """Physics invariants and API behaviour of the batched MJX jump, and its parity with MuJoCo C."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -10,6 +12,7 @@ from conftest import diverse_targets, feasible_actions
 from jumpjax import SimConfig, SimParams, Simulator
 from jumpjax.jump import controller, episode, mujoco_c
 from jumpjax.jump.model import Q0, load
+from jumpjax.jump.simulator import rollout_in_batches
 
 pytestmark = pytest.mark.cpu_seconds(300)  # scheduling only (conftest.py)
 
@@ -52,15 +55,21 @@ def test_pd_with_gravity_compensation_holds_the_standing_pose():
     assert full < reference < 5e-3
 
 
-def test_batched_equals_unbatched(rollout):
-    targets = GOOD_JUMPS[:, :3]
-    actions = GOOD_JUMPS[:, 3:]
-    batched = rollout(targets, actions).records
-    for i in range(len(targets)):
-        single = rollout(targets[i:i + 1], actions[i:i + 1]).records
-        for name, value in single.flat().items():
-            np.testing.assert_allclose(np.asarray(batched.flat()[name])[i], np.asarray(value)[0],
-                                       rtol=1e-9, atol=1e-9, err_msg=name)
+def test_batched_equals_unbatched(jitted_rollout):
+    """One batch of 4 jumps, the jumps one at a time (a program of batch 1), and 3 of them in a
+    padded batch of 4 (how the tests' ``rollout`` runs any count) give every jump the same record."""
+    targets, actions = GOOD_JUMPS[:, :3], GOOD_JUMPS[:, 3:]
+    one_batch = functools.partial(jitted_rollout, SimParams.default())
+    batched = jax.device_get(one_batch(targets, actions))
+    singles = rollout_in_batches(one_batch, targets, actions, 1)
+    padded = rollout_in_batches(one_batch, targets[:3], actions[:3], 4)
+    assert int(singles.loop_steps) == int(batched.loop_steps) == int(np.max(batched.records.steps)) + 1
+    for name, value in batched.records.flat().items():
+        np.testing.assert_allclose(np.asarray(singles.records.flat()[name]), np.asarray(value), rtol=1e-9, atol=1e-9,
+                                   err_msg=name)
+        np.testing.assert_array_equal(np.asarray(padded.records.flat()[name]), np.asarray(value)[:3], err_msg=name)
+    with pytest.raises(ValueError, match="batch >= 1"):
+        rollout_in_batches(one_batch, targets, actions, 0)
 
 
 def test_per_jump_parameters_equal_one_batch_per_parameter_set(jitted_rollout):

@@ -9,6 +9,8 @@ parity test cannot do.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from jumpjax.evaluation import paper_results
@@ -33,8 +35,11 @@ def gazebo_aborted(c_end) -> np.ndarray:
 
 
 def run(reference: dict, engine: str = "mjx", cfg: SimConfig = SimConfig(), params: SimParams | None = None,
-        subset=None, workers: int = 1) -> dict:
-    """Our landing (c_end) and abort flags for the reference's actions, in MJX or MuJoCo C."""
+        subset=None, workers: int = 1, batch: int | None = None) -> dict:
+    """Our landing (c_end) and abort flags for the reference's actions, in MJX or MuJoCo C.
+
+    ``batch``: MJX jumps per compiled batch (default: all in one), so that one program serves
+    any subset."""
     targets, actions = reference["target"], reference["action"]
     if subset is not None:
         targets, actions = targets[subset], actions[subset]
@@ -42,10 +47,10 @@ def run(reference: dict, engine: str = "mjx", cfg: SimConfig = SimConfig(), para
     if engine == "mjx":
         import jax
 
-        from jumpjax.jump.simulator import Simulator
+        from jumpjax.jump.simulator import Simulator, rollout_in_batches
 
-        sim = Simulator(cfg)
-        records = jax.device_get(jax.jit(sim.rollout)(params, targets, actions).records)
+        rollout = functools.partial(jax.jit(Simulator(cfg).rollout), params)
+        records = rollout_in_batches(rollout, targets, actions, batch or len(targets)).records
     elif engine == "mujoco":
         from jumpjax.jump import mujoco_c
 

@@ -197,6 +197,25 @@ class Simulator:
         return Rollout(records, loop_steps)
 
 
+def rollout_in_batches(rollout_fn, targets, actions, batch: int) -> Rollout:
+    """``rollout_fn(targets, actions)`` (e.g. ``partial(jax.jit(sim.rollout), params)``) over any
+    number of jumps, ``batch`` at a time, the last batch padded with copies of its last jump: one
+    compiled program serves every count. The records come back on the host, one per jump;
+    ``loop_steps`` is the longest batch's (what one batch of all the jumps would have run)."""
+    import numpy as np
+
+    targets, actions = np.asarray(targets), np.asarray(actions)
+    if batch < 1 or len(targets) == 0 or len(targets) != len(actions):
+        raise ValueError(f"need batch >= 1 and as many targets as actions (>= 1), got {batch}, "
+                         f"{len(targets)} and {len(actions)}")
+    n, pad = len(targets), -len(targets) % batch
+    targets = np.concatenate([targets, np.repeat(targets[-1:], pad, 0)])
+    actions = np.concatenate([actions, np.repeat(actions[-1:], pad, 0)])
+    parts = [jax.device_get(rollout_fn(targets[i:i + batch], actions[i:i + batch])) for i in range(0, n + pad, batch)]
+    records = jax.tree.map(lambda *xs: np.concatenate(xs)[:n], *[p.records for p in parts])
+    return Rollout(records, max(np.asarray(p.loop_steps) for p in parts))
+
+
 def _check_batch(targets, actions):
     """Clear errors at the API boundary instead of a shape error deep inside XLA."""
     targets, actions = check_targets(jnp.asarray(targets)), jnp.asarray(actions)
