@@ -53,7 +53,7 @@ def summarise(directory: str, min_s: float = 3.0) -> dict:
     big = [r for r in compiles if r["s"] > min_s]
     per_test = collections.defaultdict(list)
     for r in big:
-        per_test[r["test"].split(" ")[0]].append((r["fun"], r["s"]))
+        per_test[r["test"]].append((r["fun"], r["s"]))
     return dict(
         seconds_per_event={k: round(v, 1) for k, v in totals.items()},
         large_compiles=dict(count=len(big), seconds=round(sum(r["s"] for r in big), 1), min_s=min_s),

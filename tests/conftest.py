@@ -1,4 +1,5 @@
-"""Shared fixtures: float64 JAX (the simulator's default) and one compiled rollout per batch size."""
+"""Shared fixtures: float64 JAX (the simulator's default), one compiled rollout of ROLLOUT_BATCH jumps,
+and the test files' order (costliest first, for xdist's loadfile)."""
 
 import functools
 import os

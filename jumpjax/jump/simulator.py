@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from mujoco import mjx
 
 from jumpjax.jump import episode, perturbation as perturbation_mod
@@ -202,8 +203,6 @@ def rollout_in_batches(rollout_fn, targets, actions, batch: int) -> Rollout:
     number of jumps, ``batch`` at a time, the last batch padded with copies of its last jump: one
     compiled program serves every count. The records come back on the host, one per jump;
     ``loop_steps`` is the longest batch's (what one batch of all the jumps would have run)."""
-    import numpy as np
-
     targets, actions = np.asarray(targets), np.asarray(actions)
     if batch < 1 or len(targets) == 0 or len(targets) != len(actions):
         raise ValueError(f"need batch >= 1 and as many targets as actions (>= 1), got {batch}, "
