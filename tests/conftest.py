@@ -12,9 +12,13 @@ jax.config.update("jax_enable_x64", True)
 # are loaded from disk; the xdist workers of one run share the directory
 _run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")
 _cache = os.path.join(tempfile.gettempdir(), f"jumpjax-xla-{_run_id}") if _run_id else tempfile.mkdtemp(prefix="jumpjax-xla-")
-os.makedirs(_cache, exist_ok=True)
-jax.config.update("jax_compilation_cache_dir", _cache)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+# the CLIs' subprocesses (train.py in the sharding test) share it; in-process calls of their main
+# keep it (xla_cache.enable), and the per-user cache stays untouched
+os.environ["JUMPJAX_CACHE_DIR"] = _cache
+
+from jumpjax.runs import xla_cache  # noqa: E402
+
+xla_cache.enable(_cache)
 
 from jumpjax.evaluation import paper_results  # noqa: E402
 

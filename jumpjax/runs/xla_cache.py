@@ -16,13 +16,28 @@ def default_dir() -> str:
 
 
 def enable(path: str | None = None) -> str | None:
-    """Points JAX's persistent compilation cache at ``path`` (default ``default_dir()``)."""
-    import jax
+    """Points JAX's persistent compilation cache at ``path`` (default ``default_dir()``).
 
+    Called in a process that has already chosen a cache (a notebook, a test session calling the
+    CLIs' ``main``), the default keeps that choice instead of switching this process to the
+    per-user directory. An explicit other ``path`` (or ``"none"``) does switch it: JAX reads its
+    cache directory once, so its cache is reset too, else it silently stops using either.
+    """
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    current = jax.config.jax_compilation_cache_dir
+    if path is None and current and jax.config.jax_enable_compilation_cache:
+        return current
     path = default_dir() if path is None else path
-    if path.lower() == "none":
+    off = path.lower() == "none"
+    if current and (off or os.path.abspath(path) != os.path.abspath(current)):
+        compilation_cache.reset_cache()
+    if off:
+        jax.config.update("jax_compilation_cache_dir", None)
         return None
     os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_enable_compilation_cache", True)
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return path
