@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
+from jumpjax.jump import simulator  # noqa: E402
 from jumpjax.jump.simulator import rollout_in_batches  # noqa: E402
 from jumpjax.jump import planner, reward  # noqa: E402
 
@@ -57,9 +58,10 @@ def sim():
 
 
 @pytest.fixture(scope="session")
-def jitted_rollout(sim):
-    """jit(sim.rollout), parameters first; compiled once per batch shape (and parameter batching)."""
-    return jax.jit(sim.rollout)
+def jitted_rollout():
+    """The library's jit(Simulator(SimConfig()).rollout), parameters first, which the evaluation and
+    the reference replay use too: compiled once per batch shape (and parameter batching)."""
+    return simulator.jitted_rollout(SimConfig())
 
 
 # Every test that runs jumps with the reference parameters through ``rollout`` runs them ROLLOUT_BATCH

@@ -12,6 +12,7 @@ from conftest import diverse_targets, feasible_actions
 from jumpjax import SimConfig, SimParams, Simulator
 from jumpjax.jump import controller, episode, mujoco_c
 from jumpjax.jump.model import Q0, load
+from jumpjax.jump import simulator
 from jumpjax.jump.simulator import rollout_in_batches
 
 pytestmark = pytest.mark.cpu_seconds(300)  # scheduling only (conftest.py)
@@ -53,6 +54,14 @@ def test_pd_with_gravity_compensation_holds_the_standing_pose():
     full, reference = _stand(True), _stand(False)
     assert full < 1e-3
     assert full < reference < 5e-3
+
+
+def test_one_jitted_rollout_per_configuration(jitted_rollout):
+    """The tests' rollout is the library's (evaluation, reference replay): one jit per configuration,
+    so that its compiled programs are shared, and another configuration gets its own."""
+    assert simulator.jitted_rollout(SimConfig()) is jitted_rollout
+    assert simulator.jitted_rollout(SimConfig().accurate()) is jitted_rollout  # the defaults are the accurate settings
+    assert simulator.jitted_rollout(SimConfig().fast()) is not jitted_rollout
 
 
 def test_batched_equals_unbatched(jitted_rollout):

@@ -317,8 +317,8 @@ def test_initial_state_is_each_seeds_own_agent_built_alone(tmp_path):
     """The agents' fresh states come from one compiled vmap over their keys; each must equal the
     agent built op by op from its seed alone (any Python int seed: one beyond 32 bits too). The
     empty slots' settled physics may differ in round-off only (it is replaced at the first refill)."""
-    seeds = [3, 2**40 + 7]
-    experiment = Experiment.create(make_config("tiny", ["train.batch_jumps=2"]), str(tmp_path / "init"), seeds, sweep_grid([]))
+    seeds = [3, 2**40 + 7]  # two agents of the tiny preset: the init program of the sweep fixture's run
+    experiment = Experiment.create(make_config("tiny"), str(tmp_path / "init"), seeds, sweep_grid([]))
     state = jax.device_get(experiment.initial_state())
     learned = lambda s: (s.agent, s.buffer, s.key, s.target_key)  # everything but the empty slots
     for i, seed in enumerate(seeds):

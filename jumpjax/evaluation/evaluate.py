@@ -24,7 +24,7 @@ from jumpjax.task import metrics, targets as targets_mod
 from jumpjax.jump import mujoco_c, planner
 from jumpjax.evaluation.policy import Policy
 from jumpjax.jump.reward import COST_NAMES
-from jumpjax.jump.simulator import Simulator
+from jumpjax.jump.simulator import jitted_rollout
 from jumpjax.jump.inputs import check_targets
 
 ENGINES = ("mjx", "mujoco")
@@ -32,13 +32,6 @@ ENGINE_NAMES = {"mjx": "MJX", "mujoco": "MuJoCo C"}
 FLAGS = ("aborted", "singular", "touchdown", "timeout", "ik_clipped", "nonfinite", "late_contact")
 PAPER_LAYER = 256  # the paper's default network
 _COLUMNS = {"action": planner.ACTION_NAMES, "physical": planner.ACTION_NAMES, "costs": COST_NAMES}
-
-
-@functools.lru_cache(maxsize=4)
-def mjx_rollout(sim_cfg):
-    """jit(Simulator.rollout) per simulator configuration: one compile per batch shape, shared by
-    every checkpoint and agent of a run."""
-    return jax.jit(Simulator(sim_cfg).rollout)
 
 
 def summarize_jumps(targets, c_end, physical, reward, c0) -> dict:
@@ -64,7 +57,7 @@ def evaluate_policy(policy: Policy, targets, engine: str = "mjx", workers: int =
     start = time.perf_counter()
     actions = np.asarray(policy.act(targets))
     if engine == "mjx":
-        records = mjx_rollout(policy.cfg.sim)(policy.hparams.sim, targets, actions).records
+        records = jitted_rollout(policy.cfg.sim)(policy.hparams.sim, targets, actions).records
     else:
         records = mujoco_c.rollout(policy.hparams.sim, targets, actions, policy.cfg.sim, workers=workers)
     records = jax.device_get(records)
@@ -92,7 +85,7 @@ def run_oracle(policy: Policy, targets, iterations=10, population=64, seed=0) ->
     targets = np.asarray(targets, dtype=np.float64)
     batch = len(targets) * population
     start = time.perf_counter()
-    compiled = mjx_rollout(policy.cfg.sim).lower(
+    compiled = jitted_rollout(policy.cfg.sim).lower(
         policy.hparams.sim, jax.ShapeDtypeStruct((batch, 3), np.float64), jax.ShapeDtypeStruct((batch, 5), np.float64)
     ).compile()
     compile_s = time.perf_counter() - start

@@ -45,11 +45,9 @@ def run(reference: dict, engine: str = "mjx", cfg: SimConfig = SimConfig(), para
         targets, actions = targets[subset], actions[subset]
     params = params if params is not None else SimParams.default(np.float64)
     if engine == "mjx":
-        import jax
+        from jumpjax.jump.simulator import jitted_rollout, rollout_in_batches
 
-        from jumpjax.jump.simulator import Simulator, rollout_in_batches
-
-        rollout = functools.partial(jax.jit(Simulator(cfg).rollout), params)
+        rollout = functools.partial(jitted_rollout(cfg), params)
         records = rollout_in_batches(rollout, targets, actions, batch or len(targets)).records
     elif engine == "mujoco":
         from jumpjax.jump import mujoco_c

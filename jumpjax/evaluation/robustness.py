@@ -19,6 +19,7 @@ import numpy as np
 
 from jumpjax.evaluation import evaluate
 from jumpjax.jump import mujoco_c, perturbation
+from jumpjax.jump.simulator import jitted_rollout
 from jumpjax.task import metrics
 
 # eval.py --robustness: the standard sweep (one perturbation at a time)
@@ -50,7 +51,7 @@ def evaluate_conditions(policy, targets, conds, engine: str = "mjx", workers: in
     all_targets, all_actions = np.tile(targets, (len(conds), 1)), np.tile(actions, (len(conds), 1))
     start = time.perf_counter()
     if engine == "mjx":
-        records = jax.device_get(evaluate.mjx_rollout(sim_cfg)(policy.hparams.sim, all_targets, all_actions, batch).records)
+        records = jax.device_get(jitted_rollout(sim_cfg)(policy.hparams.sim, all_targets, all_actions, batch).records)
     elif engine == "mujoco":
         records = mujoco_c.rollout(policy.hparams.sim, all_targets, all_actions, sim_cfg, workers=workers,
                                    perturbation=batch)

@@ -9,6 +9,7 @@ their records frozen); the training pool (``jumpjax.pool``) refills ended slots 
 from __future__ import annotations
 
 import contextlib
+import functools
 from typing import NamedTuple
 
 import jax
@@ -196,6 +197,16 @@ class Simulator:
         state, loop_steps = jax.lax.while_loop(not_finished, advance, (state, jnp.int32(0)))
         records = jax.vmap(self.record, in_axes=(p_axis, 0))(params, state)
         return Rollout(records, loop_steps)
+
+
+@functools.lru_cache(maxsize=8)
+def jitted_rollout(cfg: SimConfig = SimConfig()):
+    """``jax.jit(Simulator(cfg).rollout)``, one per configuration and process: every caller (the
+    evaluation, the reference replay, the oracle's demonstrations, the tests) shares its compiled
+    programs, one per batch shape. A fresh ``jit`` traces and lowers again, and its module can
+    differ from an earlier one in the names of outlined helpers alone, which misses the persistent
+    cache too."""
+    return jax.jit(Simulator(cfg).rollout)
 
 
 def rollout_in_batches(rollout_fn, targets, actions, batch: int) -> Rollout:
