@@ -201,8 +201,8 @@ class Simulator:
 
 @functools.lru_cache(maxsize=8)
 def jitted_rollout(cfg: SimConfig = SimConfig()):
-    """``jax.jit(Simulator(cfg).rollout)``, one per configuration and process: every caller (the
-    evaluation, the reference replay, the oracle's demonstrations, the tests) shares its compiled
+    """``jax.jit(Simulator(cfg).rollout)``, one per configuration and process: its callers (the
+    evaluation, the robustness sweep, the reference replay, the tests) share its compiled
     programs, one per batch shape. A fresh ``jit`` traces and lowers again, and its module can
     differ from an earlier one in the names of outlined helpers alone, which misses the persistent
     cache too."""
