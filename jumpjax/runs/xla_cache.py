@@ -37,7 +37,6 @@ def enable(path: str | None = None) -> str | None:
         jax.config.update("jax_compilation_cache_dir", None)
         return None
     os.makedirs(path, exist_ok=True)
-    jax.config.update("jax_enable_compilation_cache", True)
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return path
