@@ -233,27 +233,48 @@ def test_resume_keeps_the_saved_precision(tmp_path):
     assert not train_cli._saved_float32(str(tmp_path / "missing"))
 
 
+SHOWN = np.array([0.5, -0.5, 0.3, 0.0, -0.3])  # the hand-made demonstrations' one action
+SWEPT = ["td3.lr=1e-3", "td3.bc_weight=0,100"]  # the two-agent run: plain GRL, and cloning the demonstrations
+
+
 @pytest.fixture(scope="module")
-def swept(tmp_path_factory):
-    """The tiny preset's two-agent program: a learning-rate sweep stopped at 96 episodes, which the
-    sweep, behaviour-cloning and sharding tests compare against."""
-    return _run(tmp_path_factory.mktemp("runs"), "sweep", sweep=["td3.lr=1e-4,1e-3"], stop_after=96)[0]
+def demos_path(tmp_path_factory):
+    """Hand-made demonstrations: one fixed action on 64 training targets."""
+    from jumpjax.grl import demonstrations
+    from jumpjax.task.targets import sample_training_targets
+
+    targets = np.asarray(sample_training_targets(jax.random.PRNGKey(5), 64), np.float64)
+    path = str(tmp_path_factory.mktemp("demos") / "demos.npz")
+    demonstrations.save(path, dict(targets=targets, actions=np.tile(SHOWN, (64, 1)), rpe=np.zeros(64), c_end=targets,
+                                   episodes=0, seconds=0.0), {})
+    return path
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory, demos_path):
+    """The tiny preset's two-agent program, the one compiled two-agent training program of this
+    file: td3.bc_weight swept over 0 and 100 with the hand-made demonstrations, stopped at 96
+    episodes. The sweep, behaviour-cloning, sharding and batch-vs-unbatched tests compare against it."""
+    return _run(tmp_path_factory.mktemp("runs"), "sweep", overrides=[f"train.demonstrations={demos_path}"],
+                sweep=SWEPT, stop_after=96)[0]
 
 
 def test_sweep_equals_separate_runs(tmp_path, swept):
-    # the tiny preset's programs (stopped at 96 episodes): the single run's is the resume test's
-    for i, lr in [(1, "1e-3")]:  # the second member (the first shares every default, so it says less)
-        single, _ = _run(tmp_path, f"single{i}", overrides=[f"td3.lr={lr}"], stop_after=96)
-        # a jump whose foot hops amplifies the round-off between the vmapped and the single
-        # compilation (seen: 2 of 144 jumps, <= 3 mm): nearly every learned and stored number must
-        # agree, and the episode schedule exactly; the jumps still in flight are not compared
-        learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
-        for a, b in zip(learned(single), learned(swept)):
-            close = np.isclose(np.asarray(a[0], float), np.asarray(b[i], float), rtol=1e-5, atol=1e-6)
-            assert close.mean() >= 0.95, (close.mean(), a.shape)
-        for name in ("episodes", "started"):
-            assert int(getattr(single.state, name)[0]) == int(getattr(swept.state, name)[i])
-        np.testing.assert_array_equal(single.state.slots.index[0], swept.state.slots.index[i])
+    """Agent 0 of the two-agent program (bc_weight 0, so the demonstrations change nothing) trains
+    as the one-agent run of plain GRL with its settings does: sweeping is running separately, and
+    a zero cloning weight is plain GRL."""
+    # the tiny preset's one-agent program (stopped at 96 episodes): the resume test's
+    single, _ = _run(tmp_path, "single", overrides=["td3.lr=1e-3"], stop_after=96)
+    # a jump whose foot hops amplifies the round-off between the vmapped and the single
+    # compilation (seen: 2 of 144 jumps, <= 3 mm): nearly every learned and stored number must
+    # agree, and the episode schedule exactly; the jumps still in flight are not compared
+    learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
+    for a, b in zip(learned(single), learned(swept), strict=True):
+        close = np.isclose(np.asarray(a[0], float), np.asarray(b[0], float), rtol=1e-5, atol=1e-6)
+        assert close.mean() >= 0.95, (close.mean(), a.shape)
+    for name in ("episodes", "started"):
+        assert int(getattr(single.state, name)[0]) == int(getattr(swept.state, name)[0])
+    np.testing.assert_array_equal(single.state.slots.index[0], swept.state.slots.index[0])
     actor = lambda e, i: np.asarray(jax.tree.leaves(e.state.agent.actor_params)[0][i])
     assert not np.allclose(actor(swept, 0), actor(swept, 1))
     # the two-agent evaluation (one flat batch of 2 x 24 jumps) scores each agent as the one-agent
@@ -267,43 +288,38 @@ def test_sweep_equals_separate_runs(tmp_path, swept):
     assert abs(both["mean_reward"][0] - both["mean_reward"][1]) > 1e-3 * abs(both["mean_reward"][1])
 
 
-def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(tmp_path, swept):
-    """Hand-made demonstrations (one fixed action on 64 training targets) and td3.bc_weight swept
-    in one program: weight 0 trains as plain GRL does (the lr = 1e-3 member of the sweep test's
-    program), a large weight pulls the actor's actions towards the demonstrated one. The run keeps
-    a copy of the file, so it loads (and resumes) without the original."""
-    from jumpjax.grl import demonstrations
+def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(swept, demos_path):
+    """td3.bc_weight swept in one program: a large weight pulls the actor's actions towards the
+    demonstrated one (weight 0 is plain GRL: the sweep test). The logged gap is the one recomputed
+    from the actor, and the run keeps a copy of the file, so it loads without the original."""
     from jumpjax.task.targets import sample_training_targets
 
     targets = np.asarray(sample_training_targets(jax.random.PRNGKey(5), 64), np.float64)
-    shown = np.array([0.5, -0.5, 0.3, 0.0, -0.3])
-    path = str(tmp_path / "demos.npz")
-    demonstrations.save(path, dict(targets=targets, actions=np.tile(shown, (64, 1)), rpe=np.zeros(64), c_end=targets,
-                                   episodes=0, seconds=0.0), {})
-    cloned, _ = _run(tmp_path, "cloned", overrides=[f"train.demonstrations={path}"],
-                     sweep=["td3.lr=1e-3", "td3.bc_weight=0,100"], stop_after=96)
-    learned = lambda e: jax.tree.leaves(jax.device_get((e.state.agent, e.state.buffer)))
-    for a, b in zip(learned(cloned), learned(swept)):  # another program: round-off may differ
-        np.testing.assert_allclose(np.asarray(a[0], float), np.asarray(b[1], float), rtol=1e-5, atol=1e-6)
     gaps = []
     for agent in range(2):
-        rows = list(csv.DictReader(open(os.path.join(cloned.run_dir, f"agent_{agent:03d}", "metrics.csv"))))
-        actor = jax.tree.map(lambda x: x[agent], cloned.state.agent.actor_params)
+        rows = list(csv.DictReader(open(os.path.join(swept.run_dir, f"agent_{agent:03d}", "metrics.csv"))))
+        actor = jax.tree.map(lambda x: x[agent], swept.state.agent.actor_params)
         actions = np.asarray(td3.policy(actor, jnp.asarray(np.concatenate(
-            [np.broadcast_to(cloned.cfg.sim.c0, targets.shape), targets], -1), jnp.float32), cloned.cfg.td3))
-        gaps.append(np.mean((actions - shown) ** 2))  # recomputed here from the actor
+            [np.broadcast_to(swept.cfg.sim.c0, targets.shape), targets], -1), jnp.float32), swept.cfg.td3))
+        gaps.append(np.mean((actions - SHOWN) ** 2))  # recomputed here from the actor
         assert float(rows[-1]["demo_gap"]) == pytest.approx(gaps[-1], rel=1e-4)
     assert gaps[1] < 0.7 * gaps[0], gaps
-    os.remove(path)
-    again = Experiment.load(cloned.run_dir)
-    np.testing.assert_array_equal(np.asarray(again.demos.actions), np.tile(shown, (64, 1)).astype(np.float32))
+    away = demos_path + ".away"
+    os.rename(demos_path, away)  # the sharding and batch tests use the file again
+    try:
+        again = Experiment.load(swept.run_dir)
+    finally:
+        os.rename(away, demos_path)
+    np.testing.assert_array_equal(np.asarray(again.demos.actions), np.tile(SHOWN, (64, 1)).astype(np.float32))
 
 
-def test_sharded_agents_equal_the_single_device_run(tmp_path, swept):
+def test_sharded_agents_equal_the_single_device_run(tmp_path, swept, demos_path):
     """Two agents on two forced host devices give the per-agent results of the unsharded run."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", PYTHONPATH=ROOT)
-    out = subprocess.run([sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--sweep", "td3.lr=1e-4,1e-3",
-                          "--stop-after", "96", "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
+    argv = [sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--set", f"train.demonstrations={demos_path}"]
+    for spec in SWEPT:
+        argv += ["--sweep", spec]
+    out = subprocess.run(argv + ["--stop-after", "96", "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
                          env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.load(open(tmp_path / "sharded" / "config.json"))["environment"]["device_count"] == 2
@@ -330,12 +346,13 @@ def test_initial_state_is_each_seeds_own_agent_built_alone(tmp_path):
     assert not np.array_equal(np.asarray(state.key[0]), np.asarray(state.key[1]))
 
 
-def test_one_agent_program_matches_agent_0_of_two_to_round_off(tmp_path):
+def test_one_agent_program_matches_agent_0_of_two_to_round_off(tmp_path, demos_path):
     """Batch equals unbatched, in the accurate float64 mode: the 48 warm-up jumps of seed 0 alone
     and of seed 0 beside seed 1 are the same (target, action) pairs and land to round-off (a
     one-agent program compiles with other round-off, so over a long run the two diverge)."""
     one, _ = _run(tmp_path, "one", seeds=(0,), stop_after=48)
-    two, _ = _run(tmp_path, "two", seeds=(0, 1), stop_after=48)
+    # two seeds with the sweep fixture's demonstrations (unused at bc_weight 0): its compiled program
+    two, _ = _run(tmp_path, "two", overrides=[f"train.demonstrations={demos_path}"], seeds=(0, 1), stop_after=48)
 
     def jumps(experiment):
         data = {k: np.asarray(v[0, :48], np.float64) for k, v in experiment.state.buffer.data.items()}
