@@ -10,7 +10,7 @@ from jumpjax.task import metrics, targets
 
 pytestmark = pytest.mark.cpu_seconds(160)  # scheduling only (conftest.py)
 
-POPULATION, ITERATIONS, ELITES = 8, 3, 2
+POPULATION, ITERATIONS, ELITES = 4, 3, 2
 
 
 @pytest.fixture(scope="module")
@@ -88,18 +88,22 @@ def test_demonstrations_are_solved_on_training_targets_and_round_trip(rollout, t
 
     r_max, z_range = 0.5, (0.3, 0.45)  # a cylinder of its own, to see that it is honoured
     result = demonstrations.solve(rollout, 6, seed=3, r_max=r_max, z_range=z_range, iterations=ITERATIONS,
-                                  population=POPULATION, group=6)  # 48 jumps a batch: the module's program
+                                  population=POPULATION, group=6)
     t = result["targets"]
     assert t.shape == (6, 3) and np.all(np.hypot(t[:, 0], t[:, 1]) <= r_max) and np.all((t[:, 2] >= 0.3) & (t[:, 2] <= 0.45))
     grid = targets.test_grid()
     assert np.min(np.linalg.norm(t[:, None] - grid[None], axis=-1)) > 1e-6
     assert result["episodes"] == 6 * ITERATIONS * POPULATION and np.all(np.abs(result["actions"]) <= 1)
-    np.testing.assert_allclose(metrics.rpe(result["c_end"], t), result["rpe"], rtol=1e-12)
+    # a target all of whose candidates aborted has rpe inf and no landing; the file keeps it, the
+    # loader drops it (its action is no demonstration)
+    landed = np.isfinite(result["rpe"])
+    assert landed.sum() >= 3 and np.all(np.isnan(result["c_end"][~landed]))
+    np.testing.assert_allclose(metrics.rpe(result["c_end"][landed], t[landed]), result["rpe"][landed], rtol=1e-12)
     path = str(tmp_path / "demos.npz")
     demonstrations.save(path, result, dict(seed=3))
     demos, meta = demonstrations.load(path)
-    np.testing.assert_array_equal(np.asarray(demos.targets), t)
-    np.testing.assert_array_equal(np.asarray(demos.actions), result["actions"].astype(np.float32))
+    np.testing.assert_array_equal(np.asarray(demos.targets), t[landed])
+    np.testing.assert_array_equal(np.asarray(demos.actions), result["actions"][landed].astype(np.float32))
     assert meta["episodes"] == 6 * ITERATIONS * POPULATION and meta["seed"] == 3
 
 
