@@ -292,9 +292,8 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(swept, demos_pa
     """td3.bc_weight swept in one program: a large weight pulls the actor's actions towards the
     demonstrated one (weight 0 is plain GRL: the sweep test). The logged gap is the one recomputed
     from the actor, and the run keeps a copy of the file, so it loads without the original."""
-    from jumpjax.task.targets import sample_training_targets
-
-    targets = np.asarray(sample_training_targets(jax.random.PRNGKey(5), 64), np.float64)
+    with np.load(demos_path) as data:  # the demonstrated targets, as the fixture wrote them
+        targets = np.asarray(data["targets"], np.float64)
     gaps = []
     for agent in range(2):
         rows = list(csv.DictReader(open(os.path.join(swept.run_dir, f"agent_{agent:03d}", "metrics.csv"))))
