@@ -405,7 +405,7 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
 def test_best_preset_trains_in_the_learning_tests_program(tmp_path):
     """The ``best`` preset on a small budget: with the quick preset's static settings and the learning
     test's overrides it shares that test's compiled program (its schedule is traced), trains 1,000
-    episodes with one update per learned episode and finite losses, and records its schedule."""
+    episodes with two updates per learned episode and finite losses, and records its schedule."""
     from jumpjax.runs.run_config import PRESETS, apply_overrides
 
     cfg = apply_overrides(apply_overrides(make_config("best"), PRESETS["quick"]), LEARN_OVERRIDES)
@@ -414,7 +414,7 @@ def test_best_preset_trains_in_the_learning_tests_program(tmp_path):
     with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     assert int(rows[-1]["episodes"]) == 1000
-    assert sum(int(r["updates"]) for r in rows) == 1000 - 500
+    assert sum(int(r["updates"]) for r in rows) == 2 * (1000 - 500)
     assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
     saved = json.load(open(tmp_path / "best" / "config.json"))["td3_hparams"]
     assert (saved["expl_noise"], saved["expl_noise_final"], saved["expl_noise_decay"]) == (0.4, 0.1, 98_720.0)
