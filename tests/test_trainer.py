@@ -416,5 +416,6 @@ def test_best_preset_trains_in_the_learning_tests_program(tmp_path):
     assert int(rows[-1]["episodes"]) == 1000
     assert sum(int(r["updates"]) for r in rows) == 2 * (1000 - 500)
     assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
-    saved = json.load(open(tmp_path / "best" / "config.json"))["td3_hparams"]
-    assert (saved["expl_noise"], saved["expl_noise_final"], saved["expl_noise_decay"]) == (0.4, 0.1, 98_720.0)
+    saved = json.load(open(tmp_path / "best" / "config.json"))
+    assert (saved["td3_hparams"]["expl_noise"], saved["td3_hparams"]["expl_noise_final"],
+            saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 98_720.0, 2.0)
