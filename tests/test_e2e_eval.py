@@ -28,9 +28,8 @@ def run(tmp_path_factory):
     cfg = e2e_config.make_config("e2e_tiny")
     path = str(tmp_path_factory.mktemp("e2e_eval") / "run")
     run = E2ERunDir.create(path, cfg, [0], {})
-    with jax.enable_x64(False):  # td3.init's actor, built alone (the whole agent's init compiles for 12 s in the suite)
-        actor_key, _ = jax.random.split(jax.random.PRNGKey(1))
-        actor = jax.jit(td3.Actor(cfg.td3.hidden, 3).init)(actor_key, np.zeros(25, np.float32))
+    with jax.enable_x64(False):  # the actor alone (the whole agent's init compiles for 12 s in the suite)
+        actor = td3.init_actor(jax.random.PRNGKey(1), cfg.td3, 25, 3)
     checkpoint.save(run.checkpoint_dir(0), 0, dict(agent=dict(actor_params=jax.device_get(actor))), set())
     return run
 

@@ -45,6 +45,14 @@ def same(a, b):
     return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
 
+def test_init_actor_is_the_agents_fresh_actor():
+    """td3.init_actor (an untrained policy, without the critics' compile) gives init's actor, leaf
+    by leaf, from the same key; another key gives other weights."""
+    for cfg in (SINGLE, TWIN):
+        assert same(td3.init_actor(jax.random.key(3), cfg, OBS_DIM, ACT_DIM), fresh_state(cfg, 3).actor_params)
+    assert not same(td3.init_actor(jax.random.key(4), SINGLE, OBS_DIM, ACT_DIM), fresh_state(SINGLE, 3).actor_params)
+
+
 def make_batch(seed, batch_size=BATCH, done=None):
     rng = np.random.default_rng(seed)
     if done is None:  # mix terminal and non-terminal so the bootstrap term is exercised

@@ -177,14 +177,25 @@ def _descend(tx, grads, opt_state, params, lr):
     return params, opt_state
 
 
+def _actor_params(key: jax.Array, cfg: TD3Config, obs_dim: int, act_dim: int) -> Params:
+    """The fresh actor of ``init(key, ...)``: from the first half of its key split."""
+    actor_key, _ = jax.random.split(key)
+    return Actor(cfg.hidden, act_dim).init(actor_key, jnp.zeros((obs_dim,)))
+
+
+# ``init(key, ...).actor_params`` alone, without compiling the critics and optimiser states
+# (a policy to time or to save untrained).
+init_actor = jax.jit(_actor_params, static_argnames=("cfg", "obs_dim", "act_dim"))
+
+
 @functools.partial(jax.jit, static_argnames=("cfg", "obs_dim", "act_dim"))
 def init(key: jax.Array, cfg: TD3Config, obs_dim: int, act_dim: int) -> TD3State:
     """Fresh agent; target networks start as copies of the online networks. Compiled as one
     program: op by op, flax's initialisers compile a small program per layer shape."""
-    actor_key, critic_key = jax.random.split(key)
+    _, critic_key = jax.random.split(key)
     obs = jnp.zeros((obs_dim,))
     action = jnp.zeros((act_dim,))
-    actor_params = Actor(cfg.hidden, act_dim).init(actor_key, obs)
+    actor_params = _actor_params(key, cfg, obs_dim, act_dim)
     critic_keys = jax.random.split(critic_key, cfg.num_critics)
     critic_params = jax.vmap(Critic(cfg.hidden, cfg.critic_layernorm).init, in_axes=(0, None, None))(critic_keys, obs, action)
     # jnp.array copies, so online and target never share a buffer (safe to donate).

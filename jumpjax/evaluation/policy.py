@@ -76,7 +76,7 @@ class Policy:
     @staticmethod
     def untrained(cfg: RunConfig, seed: int = 0) -> "Policy":
         """A freshly initialised actor (for timing and tests: the cost does not depend on weights)."""
-        return Policy(cfg, td3.init(jax.random.PRNGKey(seed), cfg.td3, observation.OBS_DIM, observation.ACT_DIM).actor_params, trainer.make_hparams(cfg))
+        return Policy(cfg, td3.init_actor(jax.random.PRNGKey(seed), cfg.td3, observation.OBS_DIM, observation.ACT_DIM), trainer.make_hparams(cfg))
 
     def act(self, targets):
         """Actions in [-1, 1]^5, float32: (5,) for a target (3,), (N, 5) for targets (N, 3)."""
