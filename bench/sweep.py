@@ -55,6 +55,8 @@ STUDY = (
     Cell("noise_decay", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}, "0.4 -> 0.1 over the run"),
     Cell("noise_decay_updates2", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0},
          "noise_decay with 2 updates per episode (all traced: the reference's program)"),
+    Cell("noise_decay_updates2_lr3e-4", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0,
+                                         "td3.lr": 3e-4}, "the best preset's schedule with both learning rates at 3e-4 (traced)"),
     Cell("batch1024", {"td3.batch_size": 1024}),
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),
