@@ -42,6 +42,9 @@ class Cell:
     note: str = ""
 
 
+# The `best` preset's schedule on top of `fast` (run_config.PRESETS): noise 0.4 -> 0.1 over the run, 2 updates per episode.
+BEST_SCHEDULE = {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0}
+
 # The study's cells (issue 12): one axis at a time away from the reference (the paper preset).
 STUDY = (
     Cell("reference", {}, "the paper preset"),
@@ -53,10 +56,9 @@ STUDY = (
     Cell("lr3e-4", {"td3.lr": 3e-4}, "both learning rates"),
     Cell("noise0.2", {"td3.expl_noise": 0.2}),
     Cell("noise_decay", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}, "0.4 -> 0.1 over the run"),
-    Cell("noise_decay_updates2", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0},
-         "noise_decay with 2 updates per episode (all traced: the reference's program)"),
-    Cell("noise_decay_updates2_lr3e-4", {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0,
-                                         "td3.lr": 3e-4}, "the best preset's schedule with both learning rates at 3e-4 (traced)"),
+    Cell("noise_decay_updates2", BEST_SCHEDULE, "noise_decay with 2 updates per episode (all traced: the reference's program)"),
+    Cell("noise_decay_updates2_lr3e-4", {**BEST_SCHEDULE, "td3.lr": 3e-4},
+         "the best preset's schedule with both learning rates at 3e-4 (traced)"),
     Cell("batch1024", {"td3.batch_size": 1024}),
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),
