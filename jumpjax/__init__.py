@@ -3,6 +3,11 @@
 import contextlib
 import io
 
+from jumpjax.runs import cpu_codegen
+
+# before anything starts JAX's backend: XLA reads XLA_FLAGS only then (jumpjax/runs/cpu_codegen.py)
+cpu_codegen.apply()
+
 # mujoco.mjx prints "Failed to import warp" when its optional Warp backend is absent (always, on
 # CPU and with JAX's own GPU backend): import it once, quietly, before anything else does.
 with contextlib.redirect_stdout(io.StringIO()):

@@ -1,1 +1,1 @@
-"""Run configuration, presets and overrides, run directories, checkpoints and the XLA cache."""
+"""Run configuration, presets and overrides, run directories, checkpoints, the XLA cache and XLA flags."""
