@@ -7,6 +7,7 @@ persistent compilation cache off, the settings taking turns (``--repeats`` round
   2. ``bench/throughput.py``: the fast-mode pool (closed-form IK) at steady state, and bare ``mj_step``;
   3. ``train.py``: the preset's run stopped after ``--episodes`` (compile, training, episodes/s).
 Every child's JSON lands in --out-dir, with a summary (summary.json) and the table printed last.
+bare ``mj_step`` (MuJoCo C, no XLA) is the control: it moves only with the machine's own speed.
 
   python bench/cpu_codegen.py --out-dir results/cpu_codegen
   python bench/cpu_codegen.py --preset quick --episodes 2000 --pool 125:10 --repeats 2 --out-dir /tmp/cg
@@ -76,15 +77,17 @@ def main(argv=None) -> int:
     parser.add_argument("--pool", default="125:10", help="bench/throughput.py --pool")
     parser.add_argument("--c-jumps", type=int, default=16, help="bench/throughput.py --c-jumps")
     parser.add_argument("--repeats", type=int, default=1, help="rounds; the settings alternate within each")
-    parser.add_argument("--out-dir", required=True)
+    parser.add_argument("--out-dir", required=True, help="an existing directory's summary.json gains the new rounds")
     args = parser.parse_args(argv)
     os.makedirs(args.out_dir, exist_ok=True)
-    rows = []
-    for r in range(args.repeats):
+    summary = os.path.join(args.out_dir, "summary.json")
+    rows = json.load(open(summary))["rows"] if os.path.exists(summary) else []
+    first = 1 + max((row["round"] for row in rows), default=-1)
+    for r in range(first, first + args.repeats):
         order = list(SETTINGS.items()) if r % 2 == 0 else list(SETTINGS.items())[::-1]
         for name, flag in order:
             rows.append(run_setting(name, flag, args, args.out_dir, r))
-            with open(os.path.join(args.out_dir, "summary.json"), "w") as f:
+            with open(summary, "w") as f:
                 json.dump(dict(args=vars(args), rows=rows), f, indent=1)
     print("| fusion emitters | round | compile s (per program) | pool jumps/s | mj_step us | train.py compile / train s | episodes/s |")
     print("|---|---|---|---|---|---|---|")
