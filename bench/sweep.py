@@ -204,8 +204,9 @@ def _train(run_dir: str) -> int:
     """One program: the child process of ``run_study`` (reads run_dir/study.json)."""
     with open(os.path.join(run_dir, "study.json")) as f:
         spec = json.load(f)
-    from jumpjax.runs import determinism
+    from jumpjax.runs import determinism, xla_cache
 
+    xla_cache.quiet_native_noise()  # XLA:CPU's cache-loader lines, as the CLIs drop them from the run's log
     if spec["deterministic"]:
         determinism.enable()  # before JAX starts its backend
     import jax
@@ -217,7 +218,6 @@ def _train(run_dir: str) -> int:
 
     from jumpjax.grl import trainer
     from jumpjax.grl.experiment import Experiment
-    from jumpjax.runs import xla_cache
     from jumpjax.runs.run_config import make_config
     from jumpjax.task.targets import load_targets
 
