@@ -2,10 +2,10 @@
 
 Why: on the CPU the MJX jump compiles faster and runs faster with XLA's older emitters
 (``--xla_cpu_use_fusion_emitters=false``). On a 2-core AMD EPYC (jax 0.9.2), the 4-jump accurate
-rollout compiles in 10.3 s instead of 15.6 s. The quick preset's training program compiles in
-56 s instead of 70 s, and its 2,000 episodes train in 61 s instead of 75 s (BENCHMARKS.md "XLA:CPU's
-fusion emitters"; ``bench/cpu_codegen.py``). The flag touches only the CPU backend: a GPU's
-programs are unchanged.
+rollout compiles in 10.3 s instead of 15.6 s. The quick preset's two programs compile in 0.65-0.83x
+of the time, and its pool runs 1.2-1.7x as many jumps per second. Over 6,000 episodes, where the
+TD3 updates weigh more, training takes 0.94x of the time (BENCHMARKS.md "XLA:CPU's fusion emitters";
+``bench/cpu_codegen.py``). The flag touches only the CPU backend: a GPU's programs are unchanged.
 
 XLA reads ``XLA_FLAGS`` once, when JAX starts its backend, so ``apply`` runs when jumpjax is
 imported. It keeps whatever the user set: ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true``
