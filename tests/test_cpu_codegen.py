@@ -17,7 +17,7 @@ def test_named_finds_the_flag_at_any_value_and_nothing_else():
 
 
 def test_apply_adds_the_flag_once_keeps_the_users_choice_and_waits_for_no_started_backend(monkeypatch):
-    monkeypatch.setattr(determinism, "_backend_started", lambda: False)
+    monkeypatch.setattr(determinism, "backend_started", lambda: False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     assert cpu_codegen.apply()
     assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=false"
@@ -26,7 +26,7 @@ def test_apply_adds_the_flag_once_keeps_the_users_choice_and_waits_for_no_starte
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")  # the user's choice stays
     assert not cpu_codegen.apply() and os.environ["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=true"
     monkeypatch.delenv("XLA_FLAGS")
-    monkeypatch.setattr(determinism, "_backend_started", lambda: True)  # too late to matter: untouched
+    monkeypatch.setattr(determinism, "backend_started", lambda: True)  # too late to matter: untouched
     assert not cpu_codegen.apply() and "XLA_FLAGS" not in os.environ
 
 

@@ -204,7 +204,7 @@ def test_enable_appends_the_flag_once_or_refuses_after_the_backend_started(monke
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_thunk_runtime=true")
     with pytest.raises(RuntimeError, match="already started"):
         determinism.enable()
-    monkeypatch.setattr(determinism, "_backend_started", lambda: False)
+    monkeypatch.setattr(determinism, "backend_started", lambda: False)
     determinism.enable()
     determinism.enable()
     import os

@@ -22,7 +22,9 @@ FLAG = f"--{FLAG_NAME}=false"
 
 def named(xla_flags: str) -> bool:
     """Whether ``xla_flags`` sets the fusion-emitter flag at all (to any value)."""
-    return any(item.lstrip("-").partition("=")[0] == FLAG_NAME for item in xla_flags.split())
+    from jumpjax.runs import determinism
+
+    return determinism.flag_setting(FLAG_NAME, xla_flags) is not None
 
 
 def apply() -> bool:
@@ -33,7 +35,7 @@ def apply() -> bool:
     from jumpjax.runs import determinism
 
     flags = os.environ.get("XLA_FLAGS", "")
-    if named(flags) or determinism._backend_started():
+    if named(flags) or determinism.backend_started():
         return False
     os.environ["XLA_FLAGS"] = f"{flags} {FLAG}".strip()
     return True

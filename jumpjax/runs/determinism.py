@@ -19,18 +19,25 @@ FLAG_NAME = "xla_gpu_deterministic_ops"
 FLAG = f"--{FLAG_NAME}=true"
 
 
-def enabled(xla_flags: str | None = None) -> bool:
-    """Whether ``XLA_FLAGS`` (or the given string) turns the deterministic ops on (its last mention wins)."""
+def flag_setting(flag_name: str, xla_flags: str | None = None) -> str | None:
+    """The value ``XLA_FLAGS`` (or the given string) gives ``flag_name`` (its last mention wins;
+    "" for a bare flag), or None where it is not named."""
     flags = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
     value = None
     for item in flags.split():
         name, _, setting = item.lstrip("-").partition("=")
-        if name == FLAG_NAME:
-            value = setting.lower() in ("", "true", "1")
-    return bool(value)
+        if name == flag_name:
+            value = setting
+    return value
 
 
-def _backend_started() -> bool:
+def enabled(xla_flags: str | None = None) -> bool:
+    """Whether ``XLA_FLAGS`` (or the given string) turns the deterministic ops on (its last mention wins)."""
+    value = flag_setting(FLAG_NAME, xla_flags)
+    return value is not None and value.lower() in ("", "true", "1")
+
+
+def backend_started() -> bool:
     if "jax" not in sys.modules:
         return False
     try:
@@ -45,7 +52,7 @@ def enable() -> None:
     """Adds the flag to ``XLA_FLAGS``; raises RuntimeError if JAX's backend already started without it."""
     if enabled():
         return
-    if _backend_started():
+    if backend_started():
         raise RuntimeError(f"JAX's backend has already started, so {FLAG} would have no effect; "
                            "set it before the first JAX computation (e.g. XLA_FLAGS in the environment)")
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FLAG}".strip()
