@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import os
 
+from jumpjax.runs import determinism
+
 FLAG_NAME = "xla_cpu_use_fusion_emitters"
 FLAG = f"--{FLAG_NAME}=false"
 
 
 def named(xla_flags: str) -> bool:
     """Whether ``xla_flags`` sets the fusion-emitter flag at all (to any value)."""
-    from jumpjax.runs import determinism
-
     return determinism.flag_setting(FLAG_NAME, xla_flags) is not None
 
 
@@ -32,8 +32,6 @@ def apply() -> bool:
 
     Returns whether the flag was added.
     """
-    from jumpjax.runs import determinism
-
     flags = os.environ.get("XLA_FLAGS", "")
     if named(flags) or determinism.backend_started():
         return False
