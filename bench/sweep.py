@@ -44,8 +44,10 @@ class Cell:
 
 # Exploration std 0.4 -> 0.1 linearly over the run's learned episodes.
 NOISE_DECAY = {"td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}
-# The `best` preset's schedule on top of `fast` (run_config.PRESETS): the decaying noise, 2 updates per episode.
-BEST_SCHEDULE = {**NOISE_DECAY, "train.updates_per_episode": 2.0}
+# The previous `best` preset's schedule: the decaying noise with 2 updates per episode.
+NOISE_DECAY_UPDATES2 = {**NOISE_DECAY, "train.updates_per_episode": 2.0}
+# The `best` preset on top of `fast` (run_config.PRESETS): LayerNorm in the critic, the decaying noise.
+BEST = {"td3.critic_layernorm": True, **NOISE_DECAY}
 
 # The study's cells (issue 12): one axis at a time away from the reference (the paper preset).
 STUDY = (
@@ -58,13 +60,13 @@ STUDY = (
     Cell("lr3e-4", {"td3.lr": 3e-4}, "both learning rates"),
     Cell("noise0.2", {"td3.expl_noise": 0.2}),
     Cell("noise_decay", NOISE_DECAY, "0.4 -> 0.1 over the run"),
-    Cell("noise_decay_updates2", BEST_SCHEDULE, "noise_decay with 2 updates per episode (all traced: the reference's program)"),
-    Cell("noise_decay_updates2_lr3e-4", {**BEST_SCHEDULE, "td3.lr": 3e-4},
-         "the best preset's schedule with both learning rates at 3e-4 (traced)"),
-    Cell("layernorm_noise_decay", {"td3.critic_layernorm": True, **NOISE_DECAY},
-         "layernorm with noise_decay's schedule: one program with layernorm"),
-    Cell("layernorm_noise_decay_updates2", {"td3.critic_layernorm": True, **BEST_SCHEDULE},
-         "layernorm on the best preset's schedule: one program with layernorm"),
+    Cell("noise_decay_updates2", NOISE_DECAY_UPDATES2,
+         "noise_decay with 2 updates per episode, the previous best (all traced: the reference's program)"),
+    Cell("noise_decay_updates2_lr3e-4", {**NOISE_DECAY_UPDATES2, "td3.lr": 3e-4},
+         "the previous best's schedule with both learning rates at 3e-4 (traced)"),
+    Cell("layernorm_noise_decay", BEST, "layernorm with noise_decay's schedule, the best preset: one program with layernorm"),
+    Cell("layernorm_noise_decay_updates2", {**BEST, "train.updates_per_episode": 2.0},
+         "the best preset with 2 updates per episode: one program with layernorm"),
     Cell("batch1024", {"td3.batch_size": 1024}),
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),

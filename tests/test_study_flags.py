@@ -296,19 +296,20 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
         make_config("tiny", ["train.target_r_max=0"])
 
 
-def test_best_preset_is_fast_with_the_noise_decaying_and_two_updates_per_episode():
-    """``best`` differs from ``fast`` in the exploration schedule and the update ratio alone (on either
-    backend): 0.4 -> 0.1 over the 100k run's 98,720 learned episodes, and 2 gradient steps per episode.
-    All three fields are traced, so ``best`` compiles to ``fast``'s program (its run:
-    tests/test_trainer.py::test_best_preset_trains_in_the_learning_tests_program)."""
+def test_best_preset_is_fast_with_layernorm_and_the_noise_decaying():
+    """``best`` differs from ``fast`` in the critic's LayerNorm and the exploration schedule alone (on
+    either backend): 0.4 -> 0.1 over the 100k run's 98,720 learned episodes, one gradient step per
+    episode as in the reference. LayerNorm is static, so ``best`` compiles its own program (its run:
+    tests/test_trainer.py::test_best_preset_trains_with_layernorm_and_its_schedule)."""
     for backend in ("cpu", "gpu"):
         best, fast = to_dict(make_config("best", backend=backend)), to_dict(make_config("fast", backend=backend))
+        assert (best["td3"].pop("critic_layernorm"), fast["td3"].pop("critic_layernorm")) == (True, False)
         assert (best["td3_hparams"].pop("expl_noise_final"), best["td3_hparams"].pop("expl_noise_decay")) == (0.1, 98_720.0)
         assert (fast["td3_hparams"].pop("expl_noise_final"), fast["td3_hparams"].pop("expl_noise_decay")) == (0.0, 0.0)
-        assert (best["train_params"].pop("updates_per_episode"), fast["train_params"].pop("updates_per_episode")) == (2.0, 1.0)
         assert best == fast
     cfg = make_config("best")
     assert cfg.train.episodes - cfg.train.random_episodes == 98_720 and cfg.td3_hparams.expl_noise == 0.4
+    assert cfg.train_params.updates_per_episode == 1.0
 
 
 @pytest.mark.parametrize("preset, overrides, horizon", [

@@ -136,8 +136,9 @@ def test_cells_group_into_programs_by_their_static_overrides():
     assert [g["name"] for g in sweep.programs(sweep.find_cells("reference,updates2,updates4,slots1000"))] == [
         "reference+updates2+updates4", "slots1000"]
     assert sweep.RUN == run_config.RUN
-    # the study's noise_decay_updates2 cell is the best preset's schedule on top of fast
-    assert run_config.PRESETS["best"] == {**run_config.FAST_SIM, **sweep.BEST_SCHEDULE}
+    # the study's layernorm_noise_decay cell is the best preset on top of fast
+    assert run_config.PRESETS["best"] == {**run_config.FAST_SIM, **dict(
+        (c.name, c.overrides) for c in sweep.STUDY)["layernorm_noise_decay"]}
     # every cell's overrides are valid config fields
     for cell in sweep.STUDY:
         cfg = make_config("tiny", sweep._override_strings({k: 1.0 if v == sweep.RUN else v for k, v in cell.overrides.items()}))

@@ -402,10 +402,11 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
         _Compiling(bad, background=background)(x, y)  # at the call in the background, at once otherwise
 
 
-def test_best_preset_trains_in_the_learning_tests_program(tmp_path):
-    """The ``best`` preset on a small budget: with the quick preset's static settings and the learning
-    test's overrides it shares that test's compiled program (its schedule is traced), trains 1,000
-    episodes with two updates per learned episode and finite losses, and records its schedule."""
+def test_best_preset_trains_with_layernorm_and_its_schedule(tmp_path):
+    """The ``best`` preset on a small budget (the quick preset's static settings, the learning test's
+    overrides): it trains 1,000 episodes with one update per learned episode and finite losses, its
+    critic carries LayerNorm scale and bias that training moved away from their init (1, 0), the actor
+    none, and the run records its schedule."""
     from jumpjax.runs.run_config import PRESETS, apply_overrides
 
     cfg = apply_overrides(apply_overrides(make_config("best"), PRESETS["quick"]), LEARN_OVERRIDES)
@@ -414,8 +415,15 @@ def test_best_preset_trains_in_the_learning_tests_program(tmp_path):
     with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     assert int(rows[-1]["episodes"]) == 1000
-    assert sum(int(r["updates"]) for r in rows) == 2 * (1000 - 500)
+    assert sum(int(r["updates"]) for r in rows) == 1000 - 500
     assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
+    agent = experiment.state.agent
+    critic, actor = agent.critic_params["params"], agent.actor_params["params"]
+    assert sorted(k for k in critic if k.startswith("LayerNorm")) == ["LayerNorm_0", "LayerNorm_1", "LayerNorm_2"]
+    assert not any(k.startswith("LayerNorm") for k in actor)
+    scale, bias = np.asarray(critic["LayerNorm_1"]["scale"]), np.asarray(critic["LayerNorm_1"]["bias"])
+    assert np.all(np.isfinite(scale)) and not np.allclose(scale, 1.0) and not np.allclose(bias, 0.0)
     saved = json.load(open(tmp_path / "best" / "config.json"))
+    assert saved["td3"]["critic_layernorm"] is True
     assert (saved["td3_hparams"]["expl_noise"], saved["td3_hparams"]["expl_noise_final"],
-            saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 98_720.0, 2.0)
+            saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 98_720.0, 1.0)

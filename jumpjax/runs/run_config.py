@@ -112,14 +112,14 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # the reference settings, trained in the fast simulator mode (float32, Newton 3, line search 1)
     "fast": FAST_SIM,
-    # "fast" with the exploration std decaying linearly from 0.4 to 0.1 over the 100k run's learned
-    # episodes (train.episodes - train.random_episodes, "run": 98,720 at 100k) and 2 gradient steps per
-    # episode: the best cell of the CPU study on its two validation sets (quick preset, 12k episodes,
-    # 4 seeds each; random:500:1 within 10 %: 184 +- 26 against 148 +- 13 for the decaying noise alone,
-    # 98 +- 16 for the reference and 121 +- 25 for 4 updates per episode; BENCHMARKS.md "The
-    # noise_decay and updates4 cells" and "Decaying noise with 2 updates per episode"). All three fields
-    # are traced, so it compiles to fast's program. Provisional: its 100k-episode GPU check has not run.
-    "best": {**FAST_SIM, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN, "train.updates_per_episode": 2.0},
+    # "fast" with LayerNorm in the critic's hidden layers and the exploration std decaying linearly
+    # from 0.4 to 0.1 over the run's learned episodes (train.episodes - train.random_episodes, "run":
+    # 98,720 at 100k): the best cell of the CPU study on its two validation sets (quick preset, 12k
+    # episodes, 4 seeds each; random:500:1 within 10 %: 294 +- 35 against 225 +- 30 for LayerNorm alone,
+    # 184 +- 26 for the previous best (the decaying noise with 2 updates per episode) and 98 +- 16 for
+    # the reference; BENCHMARKS.md "The critic's architecture on the CPU"). LayerNorm is static, so
+    # best compiles its own program. Provisional: its 100k-episode GPU check has not run.
+    "best": {**FAST_SIM, "td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
