@@ -67,6 +67,8 @@ STUDY = (
     Cell("layernorm_noise_decay", BEST, "layernorm with noise_decay's schedule, the best preset: one program with layernorm"),
     Cell("layernorm_noise_decay_updates2", {**BEST, "train.updates_per_episode": 2.0},
          "the best preset with 2 updates per episode: one program with layernorm"),
+    Cell("reward_scale0.01", {"td3.reward_scale": 0.01},
+         "the critic regresses rewards / 100 (traced): does a well-scaled target do what LayerNorm does?"),
     Cell("batch1024", {"td3.batch_size": 1024}),
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),

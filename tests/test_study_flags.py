@@ -132,6 +132,33 @@ def test_layernorm_is_a_config_field_and_checked():
         make_config("tiny", ["td3.critic_layernorm=maybe"])
 
 
+def test_reward_scale_multiplies_the_reward_of_the_critic_target_only():
+    """td3.reward_scale = s: one critic step equals the written-out step on rewards s * r, with the
+    bootstrap term unscaled (half the batch not done); the default, 1, is the reference's step."""
+    assert td3.TD3Hparams().reward_scale == 1.0
+    state = _init(jax.random.key(0), PLAIN, OBS_DIM, ACT_DIM)
+    batch = dict(_batch(7), done=jnp.asarray(np.arange(BATCH) % 2, jnp.float32))
+    new, _ = _update(state, batch, jax.random.key(2), PLAIN, td3.TD3Hparams(critic_lr=1e-2, reward_scale=0.01))
+    expected = reference_critic_step(state, dict(batch, reward=0.01 * batch["reward"]), jnp.float32(1e-2), jnp.float32(0.99))
+    for a, b in zip(jax.tree.leaves(first(new.critic_params)), jax.tree.leaves(expected), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    # Adam's first step is about sign(gradient), so the rewards are of the critic's own scale here
+    # (N(0, 1)), where scaling them flips some signs and the step moves elsewhere
+    unscaled = reference_critic_step(state, batch, jnp.float32(1e-2), jnp.float32(0.99))
+    assert not all(np.allclose(a, b) for a, b in zip(jax.tree.leaves(first(new.critic_params)), jax.tree.leaves(unscaled)))
+    batch["reward"] = 300.0 + 500.0 * batch["reward"]  # the reference's scale of rewards
+    y = td3.td_target(state, batch, jax.random.key(2), PLAIN, td3.TD3Hparams(reward_scale=0.01))
+    y1 = td3.td_target(state, batch, jax.random.key(2), PLAIN, td3.TD3Hparams())
+    np.testing.assert_allclose(y - y1, -0.99 * batch["reward"], rtol=1e-5, atol=1e-3)  # only r moved: (0.01 - 1) r
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_bad_reward_scale_is_rejected(value):
+    assert make_config("tiny", ["td3.reward_scale=0.01"]).td3_hparams.reward_scale == 0.01
+    with pytest.raises(ValueError, match="td3.reward_scale must be a finite number > 0"):
+        make_config("tiny", [f"td3.reward_scale={value}"])
+
+
 def expected_std(index, warm, start, final, decay):
     """Linear schedule from ``start`` at the end of the warm-up to ``final`` ``decay`` episodes later."""
     if decay == 0:

@@ -80,7 +80,9 @@ class TD3Hparams:
     exploration std linearly from ``expl_noise`` to ``expl_noise_final`` over that many
     episodes after the warm-up (the trainer's ``exploration_std``); 0 keeps it constant.
     ``bc_weight`` scales the behaviour-cloning term of the actor loss when the update gets
-    demonstrations (``_actor_loss``); without them it is unused.
+    demonstrations (``_actor_loss``); without them it is unused. ``reward_scale`` multiplies
+    the reward in the critic's target (``td_target``), so the critic regresses rewards of that
+    scale (the reference's span 0 to about 1,600); 1 is the reference.
     """
 
     actor_lr: jax.Array | float = 1e-4
@@ -93,6 +95,7 @@ class TD3Hparams:
     expl_noise_final: jax.Array | float = 0.0
     expl_noise_decay: jax.Array | float = 0.0
     bc_weight: jax.Array | float = 0.0
+    reward_scale: jax.Array | float = 1.0
 
 
 def _torch_linear_init(fan_in: int):
@@ -250,11 +253,11 @@ def target_policy_action(key, target_actor_params: Params, next_obs: jax.Array, 
 
 
 def td_target(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams) -> jax.Array:
-    """y = r + discount * (1 - done) * min_k Q_target_k(s', a'), shape (B,).
+    """y = reward_scale * r + discount * (1 - done) * min_k Q_target_k(s', a'), shape (B,).
     With one critic the min is that critic's value."""
     next_action = target_policy_action(key, state.target_actor_params, batch["next_obs"], cfg, hp)
     next_q = critic_values(state.target_critic_params, batch["next_obs"], next_action, cfg).min(axis=0)
-    y = batch["reward"] + hp.discount * (1.0 - batch["done"]) * next_q
+    y = hp.reward_scale * batch["reward"] + hp.discount * (1.0 - batch["done"]) * next_q
     return jax.lax.stop_gradient(y)
 
 

@@ -96,6 +96,9 @@ class RunConfig:
         bc = self.td3_hparams.bc_weight
         if isinstance(bc, (bool, str)) or not (math.isfinite(bc) and bc >= 0):
             raise ValueError(f"td3.bc_weight must be a finite number >= 0, got {bc!r}")
+        scale = self.td3_hparams.reward_scale
+        if isinstance(scale, (bool, str)) or not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"td3.reward_scale must be a finite number > 0, got {scale!r}")
         if bc > 0 and not self.train.demonstrations:
             raise ValueError("td3.bc_weight > 0 clones demonstrations: set train.demonstrations=FILE "
                              "(python -m jumpjax.grl.demonstrations makes one)")
