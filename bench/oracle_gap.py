@@ -17,6 +17,10 @@ oracle refined on this robot) and one that maximises the reward. If the reward's
 the oracle's is less accurate than the refined oracle's, the reward itself caps the accuracy a
 policy trained on it can reach.
 
+``--actions-csv`` takes the policy's actions from a per-target evaluation CSV of eval.py (plain
+or ``.gz``; the grid in its order) instead of a checkpoint: a run whose checkpoints were not kept
+(the committed study runs) is analysed from its committed evaluation and its ``config.json``.
+
 Writes ``gap.json`` (summaries, bins, reward check, local searches, per-target arrays) and
 ``gap.png``.
 """
@@ -38,6 +42,40 @@ SIMS = ("policy", "reference", "oracle")
 # the previous defaults (pyramidal cone, closed-form IK, platform top at the target): the robot
 # results/h100_oracle was searched on (its actions replay there exactly)
 ORACLE_ROBOT = dict(friction_cone="pyramidal", ik="closed_form", platform_anchor="top")
+
+
+class _ActionsFromCsv:
+    """The part of ``Policy`` this script uses, for a run with no checkpoint: the run's agent
+    config and the actions that an evaluation CSV recorded for the grid."""
+
+    def __init__(self, run_dir, path, agent):
+        import csv
+        import gzip
+
+        import numpy as np
+
+        from jumpjax.runs.run_dir import RunDir
+        from jumpjax.grl import trainer
+        from jumpjax.jump.planner import ACTION_NAMES
+
+        run = RunDir(run_dir)
+        self.cfg, self.step = run.cfg, None
+        self.hparams = trainer.make_hparams(run.agent_config(agent))
+        opener = gzip.open if path.endswith(".gz") else open
+        with opener(path, "rt", newline="") as f:
+            rows = list(csv.DictReader(f))
+        columns = [f"action_{n}" for n in ACTION_NAMES]
+        if not rows or any(c not in rows[0] for c in columns + ["target_x", "target_y", "target_z"]):
+            raise ValueError(f"{path} is not a per-target evaluation CSV (needs target_x/y/z and {', '.join(columns)})")
+        self.targets = np.array([[float(r[f"target_{a}"]) for a in "xyz"] for r in rows])
+        self.actions = np.array([[float(r[c]) for c in columns] for r in rows])
+
+    def act(self, targets):
+        import numpy as np
+
+        if targets.shape != self.targets.shape or not np.allclose(targets, self.targets):
+            raise ValueError("the actions CSV does not hold the 726-target grid in its order")
+        return self.actions
 
 
 def _jumps(rollout, params, targets, actions):
@@ -217,6 +255,8 @@ def main(argv=None) -> int:
                         help="local accuracy and reward searches from the oracle's action on every K-th target")
     parser.add_argument("--iterations", type=int, default=4, help="local search iterations (default 4)")
     parser.add_argument("--population", type=int, default=16, help="local search population (default 16)")
+    parser.add_argument("--actions-csv", default=None, metavar="CSV",
+                        help="the policy's grid actions from eval.py's per-target CSV (.csv or .csv.gz) instead of a checkpoint")
     parser.add_argument("--out", required=True, help="output directory (gap.json, gap.png)")
     args = parser.parse_args(argv)
     sims = [s.strip() for s in args.sims.split(",") if s.strip()]
@@ -236,21 +276,22 @@ def main(argv=None) -> int:
 
     try:
         data = np.load(args.oracle)
-        policy = Policy.load(args.run_dir, args.step, args.agent)
+        policy = (_ActionsFromCsv(args.run_dir, args.actions_csv, args.agent) if args.actions_csv
+                  else Policy.load(args.run_dir, args.step, args.agent))
+        targets = np.asarray(data["targets"], float)
+        policy_actions = np.asarray(policy.act(targets), float)
     except (OSError, ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    targets = np.asarray(data["targets"], float)
     if targets.shape != (726, 3) or not np.allclose(targets, test_grid()):
         print(f"error: {args.oracle} does not hold the 726-target grid in its order", file=sys.stderr)
         return 2
     oracle_actions = np.asarray(data["actions"], float)
-    policy_actions = np.asarray(policy.act(targets), float)
     c0 = np.asarray(SimConfig().c0)
     robots = dict(reference=(SimConfig(), SimParams.default()),
                   policy=(policy.cfg.sim.accurate(), policy.hparams.sim),
                   oracle=(SimConfig(**ORACLE_ROBOT), SimParams.default()))
-    report = dict(run_dir=args.run_dir, step=policy.step, agent=args.agent, oracle=args.oracle,
+    report = dict(run_dir=args.run_dir, step=policy.step, agent=args.agent, oracle=args.oracle, actions_csv=args.actions_csv,
                   device=jax.devices()[0].device_kind, jax=jax.__version__, sims={},
                   policy_sim=to_dict(policy.cfg)["sim"])
     per_sim = {}

@@ -49,6 +49,9 @@ NOISE_DECAY_UPDATES2 = {**NOISE_DECAY, "train.updates_per_episode": 2.0}
 # The `best` preset on top of `fast` (run_config.PRESETS): LayerNorm in the critic, the decaying noise.
 BEST = {"td3.critic_layernorm": True, **NOISE_DECAY}
 
+# Training targets over the test grid's extent (the reference's cylinder is r <= 0.65, z <= 0.5).
+GRID_EXTENT = {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}
+
 # The study's cells (issue 12): one axis at a time away from the reference (the paper preset).
 STUDY = (
     Cell("reference", {}, "the paper preset"),
@@ -73,12 +76,13 @@ STUDY = (
     Cell("repeat1", {"train.target_repeat": 1}),
     Cell("width128", {"td3.hidden": 128}),
     Cell("width512", {"td3.hidden": 512}),
-    Cell("cylinder", {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)},
-         "training targets over the test grid's extent (r <= 0.78, z <= 0.6)"),
+    Cell("cylinder", GRID_EXTENT, "training targets over the test grid's extent (r <= 0.78, z <= 0.6)"),
+    Cell("layernorm_noise_decay_cylinder", {**BEST, **GRID_EXTENT},
+         "the best preset trained over the grid's extent: one program with layernorm"),
     Cell("accurate", {"sim.float64": True, "sim.solver_iterations": 4, "sim.ls_iterations": 4},
          "trained with the accurate settings (float64, Newton 4/4): the check of a fast preset (a no-op on paper)"),
     Cell("slots1000", {"train.batch_jumps": 1000}, "B = 1000 pool slots (GPU default 5000): actions ~1000 updates old"),
-    Cell("slots1000_cylinder", {"train.batch_jumps": 1000, "train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)},
+    Cell("slots1000_cylinder", {"train.batch_jumps": 1000, **GRID_EXTENT},
          "B = 1000 and the wider training cylinder: one program with slots1000"),
 )
 FIRST = ("reference", "twin", "updates2", "layernorm")  # bench/gpu_sweep.sh's default

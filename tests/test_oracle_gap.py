@@ -49,3 +49,38 @@ def test_reward_check_counts_where_the_reward_ranks_the_accurate_jump_lower():
     assert check["n_reward_agrees"] == 2 and check["n_reward_prefers_less_accurate_policy_jump"] == 1  # target 1
     assert check["n_oracle_reward_zero"] == 1 and check["n_policy_reward_zero"] == 1
     assert check["penalty_median"]["oracle"] == np.median([50.0, 60.0, 0.0, 20.0])
+
+
+RUN_25K = os.path.join(ROOT, "results", "cpu_quick_study_25k", "layernorm_noise_decay")
+EVAL_25K = os.path.join(ROOT, "results", "cpu_quick_study_25k", "eval_grid_c_layernorm_noise_decay")
+
+
+def test_actions_csv_gives_the_grid_actions_and_the_runs_robot(tmp_path):
+    """--actions-csv: a committed run (config.json, no checkpoint) with its committed per-target
+    evaluation stands in for a checkpoint; the actions are the CSV's, row by row, and the robot
+    and hyperparameters are the agent's."""
+    import csv
+    import gzip
+
+    path = os.path.join(EVAL_25K, "targets_ep25000_agent002_mujoco.csv.gz")
+    with gzip.open(path, "rt") as f:
+        rows = list(csv.DictReader(f))
+    source = gap._ActionsFromCsv(RUN_25K, path, agent=2)
+    grid = target_sets.test_grid()
+    actions = source.act(grid)
+    assert actions.shape == (726, 5)
+    assert actions[17, 2] == float(rows[17]["action_r"]) and actions[725, 0] == float(rows[725]["action_T_th"])
+    assert source.cfg.td3.critic_layernorm is True and source.cfg.sim.ik == "closed_form"
+    assert np.isclose(float(source.hparams.td3.expl_noise_final), 0.1) and float(source.hparams.td3.expl_noise_decay) == 23_720
+    try:
+        source.act(grid[::-1])
+        raise AssertionError("a target order other than the CSV's was accepted")
+    except ValueError as err:
+        assert "726-target grid in its order" in str(err)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("target_x,target_y,target_z,action_T_th\n0,0,0.3,0.1\n")
+    try:
+        gap._ActionsFromCsv(RUN_25K, str(bad), agent=0)
+        raise AssertionError("a CSV without the action columns was accepted")
+    except ValueError as err:
+        assert "action_theta" in str(err)
