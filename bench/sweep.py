@@ -2,6 +2,7 @@
 
   python bench/sweep.py list                                            # the cells and their programs
   python bench/sweep.py run --study runs/study --cells reference,twin --budget 25k --seeds 4
+  python bench/sweep.py run --study runs/study --cells reference,twin --budget 25k --resume  # after a kill
   python bench/sweep.py summarise runs/study                            # the table, from the run dirs
 
 A cell is a set of config overrides (``STUDY``). Cells whose static overrides (those that change
@@ -163,11 +164,15 @@ def _resolve_run(overrides: dict, cfg) -> dict:
 # ---- running ------------------------------------------------------------------------------
 def run_study(study: str, cells: list[Cell], budget: str, seeds: int, preset: str | None = None,
               deterministic: bool = False, tag: str = "", random_seed: int = 1, deadline_s: float | None = None,
-              min_program_s: float = 120.0, cache_dir: str | None = None, python: str = sys.executable) -> list[dict]:
+              min_program_s: float = 120.0, cache_dir: str | None = None, python: str = sys.executable,
+              resume: bool = False) -> list[dict]:
     """Trains every program of ``cells`` (one subprocess each) under ``study``; returns their records.
 
     A program that is already complete (its result.json exists) is skipped; with ``deadline_s``
-    a program starts only if ``min_program_s`` remain and is stopped at the deadline.
+    a program starts only if ``min_program_s`` remain and is stopped at the deadline. An
+    unfinished program (a killed or timed-out process) is an error unless ``resume``: then it
+    continues from its last checkpoint (``train.py --resume``; bit for bit on the CPU), with the
+    configuration it was started with.
     """
     if seeds < 1:
         raise ValueError("--seeds must be >= 1")
@@ -181,13 +186,23 @@ def run_study(study: str, cells: list[Cell], budget: str, seeds: int, preset: st
             print(f"[sweep] {run_dir}: complete, skipped", flush=True)
             records.append(dict(record, status="skipped"))
             continue
-        if os.path.exists(os.path.join(run_dir, "config.json")):
-            raise FileExistsError(f"{run_dir} holds an unfinished run; remove it to run the program again")
+        resuming = os.path.exists(os.path.join(run_dir, "config.json"))
+        if resuming and not resume:
+            raise FileExistsError(f"{run_dir} holds an unfinished run; pass --resume to continue it from its last "
+                                  "checkpoint, or remove it to run the program again")
+        if resuming:
+            with open(os.path.join(run_dir, "study.json")) as f:
+                started = json.load(f)
+            if (started.get("seeds"), [c["name"] for c in started.get("cells", [])], started.get("budget")) != \
+                    (seeds, [n for n, _ in group["cells"]], budget):
+                raise ValueError(f"{run_dir} was started with other cells, seeds or budget "
+                                 f"({started.get('cells')}, {started.get('seeds')} seeds, {started.get('budget')}); "
+                                 "remove it to run this program")
         left = None if deadline_s is None else deadline_s - (time.monotonic() - start)
         spec = dict(preset=preset_name, overrides=budget_overrides + _override_strings(group["static"]),
                     cells=[dict(name=n, traced=t) for n, t in group["cells"]], seeds=seeds,
                     budget=budget, deterministic=deterministic, random_targets=f"random:{n_random}:{random_seed}",
-                    cache_dir=cache_dir, run_dir=run_dir)
+                    cache_dir=cache_dir, run_dir=run_dir, resume=resuming)
         os.makedirs(run_dir, exist_ok=True)
         if left is not None and left < min_program_s:
             print(f"[sweep] {run_dir}: not started, {left:.0f} s left before the deadline", flush=True)
@@ -197,9 +212,10 @@ def run_study(study: str, cells: list[Cell], budget: str, seeds: int, preset: st
             continue
         with open(os.path.join(run_dir, "study.json"), "w") as f:
             json.dump(dict(spec, status="started"), f, indent=2)
-        print(f"[sweep] {run_dir}: {len(group['cells'])} cell(s) x {seeds} seeds, budget {budget}", flush=True)
+        print(f"[sweep] {run_dir}: {len(group['cells'])} cell(s) x {seeds} seeds, budget {budget}"
+              + (", resumed" if resuming else ""), flush=True)
         t = time.monotonic()
-        with open(os.path.join(run_dir, "train.log"), "w") as log:
+        with open(os.path.join(run_dir, "train.log"), "a" if resuming else "w") as log:
             try:
                 rc = subprocess.run([python, os.path.abspath(__file__), "_train", run_dir], stdout=log,
                                     stderr=subprocess.STDOUT, timeout=left, cwd=ROOT).returncode
@@ -238,9 +254,14 @@ def _train(run_dir: str) -> int:
     xla_cache.enable(spec["cache_dir"])
     overrides = spec["overrides"] + (["train.deterministic=true"] if spec["deterministic"] else [])
     cfg = make_config(spec["preset"], overrides, backend=jax.default_backend())
-    combos = [_resolve_run(c["traced"], cfg) for c in spec["cells"]]
-    experiment = Experiment.create(cfg, run_dir, list(range(spec["seeds"])), combos)
-    result = experiment.train(progress=False)
+    if spec.get("resume"):
+        experiment = Experiment.load(run_dir)
+        cfg = experiment.cfg
+        print(f"resuming from the checkpoint at {experiment.run.latest_checkpoint()} episodes", flush=True)
+    else:
+        combos = [_resolve_run(c["traced"], cfg) for c in spec["cells"]]
+        experiment = Experiment.create(cfg, run_dir, list(range(spec["seeds"])), combos)
+    result = experiment.train(resume=bool(spec.get("resume")), progress=False)
     print(f"compile {result['compile_s']:.1f} s, training {result['train_s']:.1f} s", flush=True)
     targets = load_targets(spec["random_targets"])
     t = time.perf_counter()
@@ -440,6 +461,8 @@ def main(argv=None) -> int:
     run.add_argument("--random-seed", type=int, default=1, help="seed of the random:N:SEED evaluation targets")
     run.add_argument("--deadline-s", type=float, default=None, help="stop starting or running programs after this")
     run.add_argument("--cache-dir", default=None, help="XLA compilation cache shared by the programs")
+    run.add_argument("--resume", action="store_true",
+                     help="continue unfinished programs (killed, timed out) from their last checkpoint")
     summ = sub.add_parser("summarise", help="the table, from the run directories")
     summ.add_argument("study")
     summ.add_argument("--out", default=None, help="also write the markdown here")
@@ -456,7 +479,8 @@ def main(argv=None) -> int:
                     print(f"  cell {name}: {' '.join(_override_strings(traced)) or '-'}" + (f"  # {note}" if note else ""))
         elif args.command == "run":
             records = run_study(args.study, find_cells(args.cells), args.budget, args.seeds, args.preset,
-                                args.deterministic, args.tag, args.random_seed, args.deadline_s, cache_dir=args.cache_dir)
+                                args.deterministic, args.tag, args.random_seed, args.deadline_s, cache_dir=args.cache_dir,
+                                resume=args.resume)
             return 0 if all(r["status"] in ("done", "skipped") for r in records) else 1
         elif args.command == "summarise":
             print(summarise(args.study, args.out), end="")

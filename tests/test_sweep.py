@@ -192,3 +192,34 @@ def test_repeated_cells_report_their_run_to_run_difference(tmp_path):
     assert pairs[1]["seeds"] == [1] and pairs[1]["front_mean_rpe"] == pytest.approx(1.0)  # 28.0 against 27.0
     assert pairs[1]["n_feasible"] == pytest.approx(5.0)
     assert "| twin | no | twin-a (2), twin-b (2) | 2 | 1.50 | 1.00 | 20 |" in sweep.summarise(str(study))
+
+
+def test_an_unfinished_program_is_refused_or_resumed_with_its_own_spec(tmp_path, monkeypatch):
+    """A killed program (config.json, no result.json) stops a new sweep with a clear error; with
+    resume it runs again as a resumed child (its spec says so, its log is appended to), and only
+    with the cells, seeds and budget it was started with."""
+    study = tmp_path / "study"
+    cells = sweep.find_cells("reward_scale0.01")
+    calls = []
+
+    def fake_child(argv, stdout, **kwargs):
+        spec = json.load(open(os.path.join(argv[-1], "study.json")))
+        calls.append((argv[-2:], spec["resume"]))
+        stdout.write("child ran\n")
+        return type("Done", (), {"returncode": 0})()
+
+    monkeypatch.setattr(sweep.subprocess, "run", fake_child)
+    assert sweep.run_study(str(study), cells, "12000", 4, "quick")[0]["status"] == "done"
+    run_dir = study / "reward_scale0.01"
+    assert calls == [(["_train", str(run_dir)], False)]
+    RunDir.create(str(run_dir), make_config("tiny"), [Agent(s, {}) for s in range(4)], {})  # what the child writes first
+    with pytest.raises(FileExistsError, match="pass --resume"):
+        sweep.run_study(str(study), cells, "12000", 4, "quick")
+    for seeds, budget in ((2, "12000"), (4, "25k")):
+        with pytest.raises(ValueError, match="started with other cells, seeds or budget"):
+            sweep.run_study(str(study), cells, budget, seeds, "quick", resume=True)
+    records = sweep.run_study(str(study), cells, "12000", 4, "quick", resume=True)
+    assert records[0]["status"] == "done" and calls[-1] == (["_train", str(run_dir)], True)
+    assert (run_dir / "train.log").read_text() == "child ran\nchild ran\n"
+    assert "unfinished run; pass --resume" in _cli_error(["run", "--study", str(study), "--cells", "reward_scale0.01",
+                                                          "--budget", "12000", "--preset", "quick"])
