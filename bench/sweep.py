@@ -198,6 +198,10 @@ def run_study(study: str, cells: list[Cell], budget: str, seeds: int, preset: st
                 raise ValueError(f"{run_dir} was started with other cells, seeds or budget "
                                  f"({started.get('cells')}, {started.get('seeds')} seeds, {started.get('budget')}); "
                                  "remove it to run this program")
+            checkpoints = os.path.join(run_dir, "agent_000", "checkpoints")
+            if not (os.path.isdir(checkpoints) and os.listdir(checkpoints)):
+                raise FileNotFoundError(f"{run_dir} was stopped before its first checkpoint: nothing to resume; "
+                                        "remove it to run the program again")
         left = None if deadline_s is None else deadline_s - (time.monotonic() - start)
         spec = dict(preset=preset_name, overrides=budget_overrides + _override_strings(group["static"]),
                     cells=[dict(name=n, traced=t) for n, t in group["cells"]], seeds=seeds,

@@ -218,6 +218,9 @@ def test_an_unfinished_program_is_refused_or_resumed_with_its_own_spec(tmp_path,
     for seeds, budget in ((2, "12000"), (4, "25k")):
         with pytest.raises(ValueError, match="started with other cells, seeds or budget"):
             sweep.run_study(str(study), cells, budget, seeds, "quick", resume=True)
+    with pytest.raises(FileNotFoundError, match="before its first checkpoint"):
+        sweep.run_study(str(study), cells, "12000", 4, "quick", resume=True)
+    (run_dir / "agent_000" / "checkpoints" / "4000").mkdir(parents=True)
     records = sweep.run_study(str(study), cells, "12000", 4, "quick", resume=True)
     assert records[0]["status"] == "done" and calls[-1] == (["_train", str(run_dir)], True)
     assert (run_dir / "train.log").read_text() == "child ran\nchild ran\n"
