@@ -256,13 +256,13 @@ def _train(run_dir: str) -> int:
     from jumpjax.task.targets import load_targets
 
     xla_cache.enable(spec["cache_dir"])
-    overrides = spec["overrides"] + (["train.deterministic=true"] if spec["deterministic"] else [])
-    cfg = make_config(spec["preset"], overrides, backend=jax.default_backend())
-    if spec.get("resume"):
+    if spec.get("resume"):  # the configuration it was started with, from its config.json
         experiment = Experiment.load(run_dir)
         cfg = experiment.cfg
         print(f"resuming from the checkpoint at {experiment.run.latest_checkpoint()} episodes", flush=True)
     else:
+        overrides = spec["overrides"] + (["train.deterministic=true"] if spec["deterministic"] else [])
+        cfg = make_config(spec["preset"], overrides, backend=jax.default_backend())
         combos = [_resolve_run(c["traced"], cfg) for c in spec["cells"]]
         experiment = Experiment.create(cfg, run_dir, list(range(spec["seeds"])), combos)
     result = experiment.train(resume=bool(spec.get("resume")), progress=False)

@@ -5,6 +5,7 @@ import os
 import sys
 
 import numpy as np
+import pytest
 
 from jumpjax.task import targets as target_sets
 from jumpjax.task.targets import TEST_HEIGHTS, TEST_RADII, back_mask, front_mask
@@ -72,15 +73,9 @@ def test_actions_csv_gives_the_grid_actions_and_the_runs_robot(tmp_path):
     assert actions[17, 2] == float(rows[17]["action_r"]) and actions[725, 0] == float(rows[725]["action_T_th"])
     assert source.cfg.td3.critic_layernorm is True and source.cfg.sim.ik == "closed_form"
     assert np.isclose(float(source.hparams.td3.expl_noise_final), 0.1) and float(source.hparams.td3.expl_noise_decay) == 23_720
-    try:
+    with pytest.raises(ValueError, match="726-target grid in its order"):
         source.act(grid[::-1])
-        raise AssertionError("a target order other than the CSV's was accepted")
-    except ValueError as err:
-        assert "726-target grid in its order" in str(err)
     bad = tmp_path / "bad.csv"
     bad.write_text("target_x,target_y,target_z,action_T_th\n0,0,0.3,0.1\n")
-    try:
+    with pytest.raises(ValueError, match="action_theta"):
         gap._ActionsFromCsv(RUN_25K, str(bad), agent=0)
-        raise AssertionError("a CSV without the action columns was accepted")
-    except ValueError as err:
-        assert "action_theta" in str(err)
