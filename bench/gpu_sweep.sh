@@ -15,12 +15,31 @@
 # /tmp; $OUT/study gets every run dir's config, logs, metrics, result.json, eval_random.json and
 # study.json, and $OUT/study/table.md the table (`python3 bench/sweep.py summarise $OUT/study`
 # regenerates it from those files).
+#
+# Environment: MUJOCO_C=1 evaluates each program's agents on the 726 grid in MuJoCo C
+# (eval.py --engine mujoco, C_WORKERS processes, default 12) in the background as soon as the
+# program ends, while the next one trains; it is stopped at the deadline. CKPT=1 packs each agent's
+# last checkpoint into $OUT/checkpoints.tar. The device returns at most 8 files, so the study
+# comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it.
 set -u
 out=${OUT:-/tmp/out}/study; study=/tmp/study; mkdir -p "$out" "$study"
 end=$(( $(date +%s) + ${DEADLINE_S:-530} ))
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices()[0].device_kind)" 2>&1 \
   | grep --line-buffered -v -i warp | tee "$out/versions.txt"
 sweep() { python3 bench/sweep.py run --study "$study" --deadline-s $(( end - $(date +%s) )) "$@" 2>&1 | grep --line-buffered -v -i warp; }
+mujoco_c() {  # evaluate every finished program in MuJoCo C once, in the background, until the deadline
+  while :; do
+    for r in "$study"/*/result.json; do
+      d=$(dirname "$r"); [ -e "$r" ] && [ ! -e "$d/.c_started" ] || continue
+      touch "$d/.c_started"; echo "[gpu_sweep] MuJoCo C evaluation of $d started"
+      timeout $(( end - $(date +%s) )) python3 eval.py "$d" --all-agents --engine mujoco --workers "${C_WORKERS:-12}" \
+        --out "$d/eval_mujoco" --no-progress > "$d/eval_mujoco.log" 2>&1 &
+    done
+    [ -e "$study/.sweep_done" ] && break; sleep 5
+  done
+  wait
+}
+if [ "${MUJOCO_C:-0}" = 1 ]; then mujoco_c & watcher=$!; fi
 if [ "${1:-}" = determinism ]; then
   shift
   sweep --cells reference --budget 12k --seeds 4 --tag a "$@"
@@ -33,5 +52,12 @@ elif [ $# -eq 0 ]; then
 else
   sweep "$@"
 fi
+touch "$study/.sweep_done"
+if [ -n "${watcher:-}" ]; then echo "[gpu_sweep] waiting for the MuJoCo C evaluations"; wait "$watcher"; fi
 (cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
 python3 bench/sweep.py summarise "$out" --out "$out/table.md" 2>&1 | grep --line-buffered -v -i warp
+if [ "${CKPT:-0}" = 1 ]; then
+  (cd "$study" && for a in */agent_*/checkpoints; do ls -d "$a"/* | sort -t/ -k4 -n | tail -1; done | tar cf "${OUT:-/tmp/out}/checkpoints.tar" -T -) || true
+fi
+cp "$out/table.md" "$out/versions.txt" "${OUT:-/tmp/out}/" 2>/dev/null
+tar czf "${OUT:-/tmp/out}/study.tar.gz" -C "$out" . && rm -rf "$out"

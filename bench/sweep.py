@@ -85,6 +85,8 @@ STUDY = (
     Cell("slots1000", {"train.batch_jumps": 1000}, "B = 1000 pool slots (GPU default 5000): actions ~1000 updates old"),
     Cell("slots1000_cylinder", {"train.batch_jumps": 1000, **GRID_EXTENT},
          "B = 1000 and the wider training cylinder: one program with slots1000"),
+    Cell("layernorm_noise_decay_slots1000", {**BEST, "train.batch_jumps": 1000},
+         "the best preset with B = 1000 pool slots (GPU default 5000): fresher actions, more pool iterations"),
 )
 FIRST = ("reference", "twin", "updates2", "layernorm")  # bench/gpu_sweep.sh's default
 
