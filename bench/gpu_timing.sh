@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Issue 8's wall-clock bars on one GPU machine, in one device call (run after the wheel install):
+#
+#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, throughput, seeds8 (default all)
+#
+#   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
+#               XLA cache folder (cold), then again with the same folder (warm); wall clock of each
+#               process from the shell, plus train.py's own compile / training split (result.json).
+#   throughput  bench/throughput.py's pool at steady state, fast and accurate modes ($POOL, default
+#               32768:10,8192:10), no MuJoCo C baseline.
+#   seeds8      8 seeds in one program against 8 single runs one after another, all with
+#               $SEEDS8_EPISODES episodes (default 12000) and one warm cache (the singles share it
+#               from the first); wall clock of each process.
+#
+# Each part stops at DEADLINE_S (default 540) from the start. Everything comes back as
+# $OUT/timing.tar.gz (the device returns 8 files), with $OUT/timing.md, the table, beside it.
+set -u
+OUT=${OUT:-/tmp/out}; out=$OUT/timing; mkdir -p "$out"; end=$(( $(date +%s) + ${DEADLINE_S:-540} ))
+parts=${1:-cold_warm,throughput,seeds8}; preset=${PRESET:-fast}; table=$OUT/timing.md
+python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices()[0].device_kind)" 2>&1 \
+  | grep -v -i warp | tee "$out/versions.txt" "$table"
+left() { echo $(( end - $(date +%s) )); }
+timed() {  # timed NAME CMD...: runs CMD within the deadline, logs it, appends its wall clock to the table
+  local name=$1; shift; local t0 t1 rc
+  t0=$(date +%s.%N); timeout "$(left)" "$@" > "$out/$name.log" 2>&1; rc=$?; t1=$(date +%s.%N)
+  python3 -c "import sys; print('| %s | %.1f s | rc %s |' % (sys.argv[1], float(sys.argv[3]) - float(sys.argv[2]), sys.argv[4]))" \
+    "$name" "$t0" "$t1" "$rc" | tee -a "$table"
+  grep -v -i warp "$out/$name.log" | tail -4
+}
+train="python3 train.py --preset $preset --no-progress"
+case ",$parts," in *,cold_warm,*)
+  echo "| $preset, 1 seed, the preset's episodes | process wall | |" >> "$table"
+  timed cold $train --run-dir /tmp/t_cold --cache-dir /tmp/xla-timing
+  timed warm $train --run-dir /tmp/t_warm --cache-dir /tmp/xla-timing
+  for r in cold warm; do cp "/tmp/t_$r/result.json" "$out/result_$r.json" 2>/dev/null
+    cp "/tmp/t_$r/agent_000/metrics.csv" "$out/metrics_$r.csv" 2>/dev/null; done ;;
+esac
+case ",$parts," in *,throughput,*)
+  timed throughput python3 bench/throughput.py --modes fast,accurate --pool "${POOL:-32768:10,8192:10}" --c-jumps 0 \
+    --repeats 3 --out "$out/throughput.json" ;;
+esac
+case ",$parts," in *,seeds8,*)
+  n=${SEEDS8_EPISODES:-12000}
+  echo "| 8 seeds vs 8 single runs, $n episodes each | process wall | |" >> "$table"
+  timed seeds8_warmup $train --seeds 8 --set "train.episodes=$n" --run-dir /tmp/s8_w --cache-dir /tmp/xla-s8
+  timed seeds8 $train --seeds 8 --set "train.episodes=$n" --run-dir /tmp/s8 --cache-dir /tmp/xla-s8
+  timed single_warmup $train --set "train.episodes=$n" --run-dir /tmp/s1_w --cache-dir /tmp/xla-s8
+  for s in 0 1 2 3 4 5 6 7; do
+    timed "single_seed$s" $train --seed "$s" --set "train.episodes=$n" --run-dir "/tmp/s1_$s" --cache-dir /tmp/xla-s8
+  done
+  for d in /tmp/s8 /tmp/s1_*; do [ -e "$d/result.json" ] && cp "$d/result.json" "$out/result_$(basename "$d").json"; done ;;
+esac
+tar czf "$OUT/timing.tar.gz" -C "$out" . && rm -rf "$out"
+cat "$table"
