@@ -7,7 +7,7 @@ by every new process even when the persistent cache has the compiled program, wh
 is reported apart. Prints the versions and the device first, one line per program last.
 
   python bench/compile_time.py --preset tiny --seeds 1 4
-  python bench/compile_time.py --preset quick --seeds 1 --out results/compile_time_quick.json
+  python bench/compile_time.py --preset cpu_study --seeds 1 --out results/compile_time_quick.json
   python3 bench/compile_time.py --preset fast --seeds 1 8 --out $OUT/compile_time.json   # a GPU
 """
 

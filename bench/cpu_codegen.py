@@ -10,7 +10,7 @@ Every child's JSON lands in --out-dir, with a summary (summary.json) and the tab
 bare ``mj_step`` (MuJoCo C, no XLA) is the control: it moves only with the machine's own speed.
 
   python bench/cpu_codegen.py --out-dir results/cpu_codegen
-  python bench/cpu_codegen.py --preset quick --episodes 2000 --pool 125:10 --repeats 2 --out-dir /tmp/cg
+  python bench/cpu_codegen.py --preset cpu_study --episodes 2000 --pool 125:10 --repeats 2 --out-dir /tmp/cg
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def run_setting(name, flag, args, out_dir, round_):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default="quick")
+    parser.add_argument("--preset", default="cpu_study")
     parser.add_argument("--episodes", type=int, default=2000, help="train.py --stop-after")
     parser.add_argument("--pool", default="125:10", help="bench/throughput.py --pool")
     parser.add_argument("--c-jumps", type=int, default=16, help="bench/throughput.py --c-jumps")

@@ -101,6 +101,9 @@ BUDGETS = {
 
 def budget_config(budget: str, preset: str | None = None):
     """(preset, overrides, random-target count) of a budget name or an episode count."""
+    if preset == "quick":
+        raise ValueError("the quick preset carries best's learning settings (LayerNorm, the decaying noise), so the "
+                         "study's cells would not move away from the reference: use --preset cpu_study on a CPU")
     if budget in BUDGETS:
         name, overrides, n_random = BUDGETS[budget]
         return preset or name, list(overrides), n_random

@@ -7,7 +7,7 @@ included); what the configured run takes beyond its own steps at that rate is th
 The two runs' episodes differ (the update-free actor never learns), which is why the split goes
 through the time per step and not per episode.
 
-  python bench/update_cost.py --preset quick --episodes 4000
+  python bench/update_cost.py --preset cpu_study --episodes 4000
   python3 bench/update_cost.py --preset fast --episodes 30000 --out $OUT/update_cost.json   # a GPU
 """
 
@@ -70,7 +70,7 @@ def split(configured: dict, no_updates: dict) -> dict:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default="quick")
+    parser.add_argument("--preset", default="cpu_study")
     parser.add_argument("--episodes", type=int, default=4000, help="per run; chunks of the preset's chunk_episodes")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     parser.add_argument("--cache-dir", default=None, help="XLA cache (default: a new temporary folder)")

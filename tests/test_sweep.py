@@ -154,6 +154,8 @@ def test_budgets_and_bad_input():
     assert sweep.budget_config("smoke")[0] == "tiny"
     with pytest.raises(ValueError, match="unknown budget"):
         sweep.budget_config("lots")
+    with pytest.raises(ValueError, match="use --preset cpu_study"):  # quick's learning settings are not the reference's
+        sweep.budget_config("12000", "quick")
     with pytest.raises(ValueError, match="unknown cells"):
         sweep.find_cells("reference,bogus")
     with pytest.raises(ValueError, match="no run directories"):
@@ -209,20 +211,20 @@ def test_an_unfinished_program_is_refused_or_resumed_with_its_own_spec(tmp_path,
         return type("Done", (), {"returncode": 0})()
 
     monkeypatch.setattr(sweep.subprocess, "run", fake_child)
-    assert sweep.run_study(str(study), cells, "12000", 4, "quick")[0]["status"] == "done"
+    assert sweep.run_study(str(study), cells, "12000", 4, "cpu_study")[0]["status"] == "done"
     run_dir = study / "reward_scale0.01"
     assert calls == [(["_train", str(run_dir)], False)]
     RunDir.create(str(run_dir), make_config("tiny"), [Agent(s, {}) for s in range(4)], {})  # what the child writes first
     with pytest.raises(FileExistsError, match="pass --resume"):
-        sweep.run_study(str(study), cells, "12000", 4, "quick")
+        sweep.run_study(str(study), cells, "12000", 4, "cpu_study")
     for seeds, budget in ((2, "12000"), (4, "25k")):
         with pytest.raises(ValueError, match="started with other cells, seeds or budget"):
-            sweep.run_study(str(study), cells, budget, seeds, "quick", resume=True)
+            sweep.run_study(str(study), cells, budget, seeds, "cpu_study", resume=True)
     with pytest.raises(FileNotFoundError, match="before its first checkpoint"):
-        sweep.run_study(str(study), cells, "12000", 4, "quick", resume=True)
+        sweep.run_study(str(study), cells, "12000", 4, "cpu_study", resume=True)
     (run_dir / "agent_000" / "checkpoints" / "4000").mkdir(parents=True)
-    records = sweep.run_study(str(study), cells, "12000", 4, "quick", resume=True)
+    records = sweep.run_study(str(study), cells, "12000", 4, "cpu_study", resume=True)
     assert records[0]["status"] == "done" and calls[-1] == (["_train", str(run_dir)], True)
     assert (run_dir / "train.log").read_text() == "child ran\nchild ran\n"
     assert "unfinished run; pass --resume" in _cli_error(["run", "--study", str(study), "--cells", "reward_scale0.01",
-                                                          "--budget", "12000", "--preset", "quick"])
+                                                          "--budget", "12000", "--preset", "cpu_study"])

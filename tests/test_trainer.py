@@ -88,12 +88,7 @@ def test_update_ratio_is_traced_per_agent():
         make_config("tiny", ["train.updates_per_episode=-1"])
 
 
-def test_quick_preset_keeps_125_slots_and_evaluates_the_grid_once_at_the_end():
-    """The quick preset's pool size (chosen on held-out targets, BENCHMARKS.md "Pool slots") and its
-    one grid evaluation at 12k, with rolling checkpoints at 4k and 8k that are not kept."""
-    cfg = make_config("quick")
-    tc = cfg.train
-    assert (tc.batch_jumps, tc.episodes, tc.eval_targets) == (125, 12_000, "grid")
+def _evaluations_and_saves(tc):
     bounds, previous, evals, saves = tc.boundaries(), 0, [], []
     milestones = {m for m in tc.checkpoint_episodes if m <= tc.episodes} | {tc.episodes}
     for b in bounds:
@@ -102,7 +97,31 @@ def test_quick_preset_keeps_125_slots_and_evaluates_the_grid_once_at_the_end():
         if run_logs.due(previous, b, tc.checkpoint_every, milestones, tc.episodes):
             saves.append(b)
         previous = b
-    assert evals == [12_000] and saves == [4000, 8000, 12_000] and milestones == {12_000}
+    return evals, saves, milestones
+
+
+@pytest.mark.parametrize("preset, episodes, saves", [("quick", 5000, [2000, 4000, 5000]),
+                                                     ("cpu_study", 12_000, [4000, 8000, 12_000])])
+def test_cpu_presets_keep_125_slots_and_evaluate_the_grid_once_at_the_end(preset, episodes, saves):
+    """The CPU presets' pool size (chosen on held-out targets, BENCHMARKS.md "Pool slots"), fast
+    mode with the closed-form IK, and one grid evaluation at the end, with rolling checkpoints."""
+    cfg = make_config(preset)
+    tc = cfg.train
+    assert (tc.batch_jumps, tc.episodes, tc.eval_targets, cfg.sim.ik) == (125, episodes, "grid", "closed_form")
+    assert (cfg.sim.float64, cfg.sim.solver_iterations) == (False, 3)
+    evals, rolling, milestones = _evaluations_and_saves(tc)
+    assert evals == [episodes] and rolling == saves and milestones == {episodes}
+
+
+def test_quick_preset_is_cpu_study_with_bests_learning_settings():
+    """quick = cpu_study's simulator and pool with best's learning settings (LayerNorm, the noise
+    decaying to 0.1 over quick's own learned episodes); cpu_study keeps the reference's."""
+    quick, study, best = make_config("quick"), make_config("cpu_study"), make_config("best")
+    assert quick.sim == study.sim and quick.sim_params == study.sim_params
+    assert quick.td3 == best.td3 and quick.td3.critic_layernorm and not study.td3.critic_layernorm
+    assert quick.td3_hparams.expl_noise_final == best.td3_hparams.expl_noise_final == 0.1
+    assert quick.td3_hparams.expl_noise_decay == 5000 - quick.train.random_episodes == 3720
+    assert study.td3_hparams == make_config("paper").td3_hparams
 
 
 def test_pool_chunk_stops_at_exact_counts_and_holds_the_warm_up(tmp_path):
@@ -374,7 +393,7 @@ def test_short_run_learns_over_the_random_policy(tmp_path):
     """A real learning signal at CI size: after 1,500 episodes the deterministic policy earns, on
     120 held-out training-cylinder targets (the run's own evaluation), more than twice the mean
     reward of the 500 uniform-random warm-up jumps that the buffer holds."""
-    experiment, result = _run(tmp_path, "learn", preset="quick", overrides=LEARN_OVERRIDES)
+    experiment, result = _run(tmp_path, "learn", preset="cpu_study", overrides=LEARN_OVERRIDES)
     buffer = experiment.state.buffer
     assert int(buffer.size[0]) == 1500
     # the warm-up episodes come first in the buffer (no learned episode starts before they end)
@@ -403,13 +422,13 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
 
 
 def test_best_preset_trains_with_layernorm_and_its_schedule(tmp_path):
-    """The ``best`` preset on a small budget (the quick preset's static settings, the learning test's
+    """The ``best`` preset on a small budget (the cpu_study preset's static settings, the learning test's
     overrides): it trains 1,000 episodes with one update per learned episode and finite losses, its
     critic carries LayerNorm scale and bias that training moved away from their init (1, 0), the actor
     none, and the run records its schedule."""
     from jumpjax.runs.run_config import PRESETS, apply_overrides
 
-    cfg = apply_overrides(apply_overrides(make_config("best"), PRESETS["quick"]), LEARN_OVERRIDES)
+    cfg = apply_overrides(apply_overrides(make_config("best"), PRESETS["cpu_study"]), LEARN_OVERRIDES)
     experiment = Experiment.create(cfg, str(tmp_path / "best"), [0], sweep_grid([]))
     experiment.train(stop_after=1000, progress=False)
     with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:

@@ -110,6 +110,12 @@ FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}
 # eval.py --robustness (mass +-20 %, mu 0.6..0.8, gains +-20 %, delay to 5 ms, 7 Nm), not tuned on it.
 DR_RANGES = "mass=0.8:1.2,friction=0.5:1.0,kp=0.75:1.25,kd=0.75:1.25,delay=0:5,tau_max=6.5:8"
 
+# The CPU presets' statics: fast mode, the closed-form IK (the numeric IK's 200-step loop is the
+# costliest part of a CPU jump) and B = 125 pool slots: at 12k episodes 61.5 +- 2.1 of 300 held-out
+# random targets within 10 % against 23.5 +- 0.7 at B = 500 and 19 +- 2.8 at B = 2000 (2 seeds
+# each, BENCHMARKS.md "Pool slots"), for 13 % more CPU time with 2 agents: fresher actions.
+CPU_STATICS = {"train.batch_jumps": 125, "train.chunk_episodes": 1000, "sim.ik": "closed_form", **FAST_SIM}
+
 PRESETS: dict[str, dict[str, Any]] = {
     # the reference settings, 100k episodes (batch size per backend: BACKEND_DEFAULTS)
     "paper": {},
@@ -117,7 +123,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fast": FAST_SIM,
     # "fast" with LayerNorm in the critic's hidden layers and the exploration std decaying linearly
     # from 0.4 to 0.1 over the run's learned episodes (train.episodes - train.random_episodes, "run":
-    # 98,720 at 100k): the best cell of the CPU study on its two validation sets (quick preset, 12k
+    # 98,720 at 100k): the best cell of the CPU study on its two validation sets (cpu_study preset, 12k
     # episodes, 4 seeds each; random:500:1 within 10 %: 294 +- 35 against 225 +- 30 for LayerNorm alone,
     # 184 +- 26 for the previous best (the decaying noise with 2 updates per episode) and 98 +- 16 for
     # the reference; BENCHMARKS.md "The critic's architecture on the CPU"). LayerNorm is static, so
@@ -125,15 +131,18 @@ PRESETS: dict[str, dict[str, Any]] = {
     "best": {**FAST_SIM, "td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
-    # a CPU run of a few minutes that visibly learns (fast mode, and the closed-form IK); one
-    # accurate grid evaluation, at the end (21 s of the 406 s run on 2 CPU cores), and a rolling
-    # checkpoint every 4000 episodes.
-    # B = 125 slots: at 12k episodes 61.5 +- 2.1 of 300 held-out random targets within 10 % against
-    # 23.5 +- 0.7 at B = 500 and 19 +- 2.8 at B = 2000 (2 seeds each, BENCHMARKS.md "Pool slots"),
-    # for 13 % more CPU time with 2 agents: fewer jumps in flight means fresher actions
-    "quick": {"train.episodes": 12_000, "train.batch_jumps": 125, "train.chunk_episodes": 1000,
-              "train.eval_every": 12_000, "train.checkpoint_episodes": (12_000,), "train.checkpoint_every": 4000,
-              "sim.ik": "closed_form", **FAST_SIM},
+    # the README's CPU run: best's learning settings (LayerNorm in the critic, the decaying noise) on
+    # the CPU statics below, 5000 episodes, one accurate grid evaluation at the end. On 2 CPU cores it
+    # runs in 3 min 35 s end to end with a cold cache and reaches 24.9 / 25.9 / 273 on the grid (one
+    # seed; BENCHMARKS.md "The quick preset"). The episode count was chosen by the 4-minute goal.
+    "quick": {**CPU_STATICS, "td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN,
+              "train.episodes": 5000, "train.eval_every": 5000, "train.checkpoint_episodes": (5000,),
+              "train.checkpoint_every": 2000},
+    # the CPU study's base (called "quick" until 2026-12-21): the reference's learning settings on
+    # the CPU statics, 12k episodes, one accurate grid evaluation at the end, a rolling checkpoint
+    # every 4000 episodes. bench/sweep.py --preset cpu_study runs the study's cells on it.
+    "cpu_study": {**CPU_STATICS, "train.episodes": 12_000, "train.eval_every": 12_000,
+                  "train.checkpoint_episodes": (12_000,), "train.checkpoint_every": 4000},
     # CI-sized smoke run (the closed-form IK: the tests of the training machinery need no numeric IK)
     "tiny": {"sim.ik": "closed_form", "train.episodes": 144, "train.batch_jumps": 24, "train.chunk_episodes": 48,
              "train.random_episodes": 48, "train.eval_every": 48, "train.checkpoint_episodes": (48, 96),
