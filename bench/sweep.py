@@ -101,9 +101,12 @@ BUDGETS = {
 
 def budget_config(budget: str, preset: str | None = None):
     """(preset, overrides, random-target count) of a budget name or an episode count."""
-    if preset == "quick":
-        raise ValueError("the quick preset carries best's learning settings (LayerNorm, the decaying noise), so the "
-                         "study's cells would not move away from the reference: use --preset cpu_study on a CPU")
+    from jumpjax.runs.run_config import BEST_LEARNING, PRESETS
+
+    if preset and set(PRESETS.get(preset, {})) & set(BEST_LEARNING):
+        raise ValueError(f"the {preset} preset carries best's learning settings (LayerNorm, the decaying noise), so "
+                         "the study's cells would not move away from the reference: use --preset fast on a GPU "
+                         "or --preset cpu_study on a CPU")
     if budget in BUDGETS:
         name, overrides, n_random = BUDGETS[budget]
         return preset or name, list(overrides), n_random

@@ -154,8 +154,9 @@ def test_budgets_and_bad_input():
     assert sweep.budget_config("smoke")[0] == "tiny"
     with pytest.raises(ValueError, match="unknown budget"):
         sweep.budget_config("lots")
-    with pytest.raises(ValueError, match="use --preset cpu_study"):  # quick's learning settings are not the reference's
-        sweep.budget_config("12000", "quick")
+    for preset in ("quick", "best"):  # their learning settings are not the reference's
+        with pytest.raises(ValueError, match=f"the {preset} preset carries best's .* --preset cpu_study on a CPU"):
+            sweep.budget_config("12000", preset)
     with pytest.raises(ValueError, match="unknown cells"):
         sweep.find_cells("reference,bogus")
     with pytest.raises(ValueError, match="no run directories"):

@@ -115,6 +115,9 @@ DR_RANGES = "mass=0.8:1.2,friction=0.5:1.0,kp=0.75:1.25,kd=0.75:1.25,delay=0:5,t
 # random targets within 10 % against 23.5 +- 0.7 at B = 500 and 19 +- 2.8 at B = 2000 (2 seeds
 # each, BENCHMARKS.md "Pool slots"), for 13 % more CPU time with 2 agents: fresher actions.
 CPU_STATICS = {"train.batch_jumps": 125, "train.chunk_episodes": 1000, "sim.ik": "closed_form", **FAST_SIM}
+# best's learning settings (the "best" and "quick" presets): LayerNorm in the critic, the exploration
+# std decaying linearly from 0.4 to 0.1 over the run's learned episodes.
+BEST_LEARNING = {"td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}
 
 PRESETS: dict[str, dict[str, Any]] = {
     # the reference settings, 100k episodes (batch size per backend: BACKEND_DEFAULTS)
@@ -128,16 +131,16 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 184 +- 26 for the previous best (the decaying noise with 2 updates per episode) and 98 +- 16 for
     # the reference; BENCHMARKS.md "The critic's architecture on the CPU"). LayerNorm is static, so
     # best compiles its own program. Provisional: its 100k-episode GPU check has not run.
-    "best": {**FAST_SIM, "td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN},
+    "best": {**FAST_SIM, **BEST_LEARNING},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
     # the README's CPU run: best's learning settings (LayerNorm in the critic, the decaying noise) on
-    # the CPU statics below, 5000 episodes, one accurate grid evaluation at the end. On 2 CPU cores it
-    # runs in 3 min 35 s end to end with a cold cache and reaches 24.9 / 25.9 / 273 on the grid (one
-    # seed; BENCHMARKS.md "The quick preset"). The episode count was chosen by the 4-minute goal.
-    "quick": {**CPU_STATICS, "td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN,
-              "train.episodes": 5000, "train.eval_every": 5000, "train.checkpoint_episodes": (5000,),
-              "train.checkpoint_every": 2000},
+    # the CPU statics, 5000 episodes, one accurate grid evaluation at the end. On 2 CPU cores train.py
+    # took 3 min 35 s with a cold cache (5 min 14 s in a slower sitting of the same machine) and
+    # reached 24.9 / 25.9 / 273 on the grid (one seed; 4 seeds: 31.1 / 24.0 / 177; BENCHMARKS.md
+    # "The quick preset"). The episode count was chosen by the 4-minute goal, not by a score.
+    "quick": {**CPU_STATICS, **BEST_LEARNING, "train.episodes": 5000, "train.eval_every": 5000,
+              "train.checkpoint_episodes": (5000,), "train.checkpoint_every": 2000},
     # the CPU study's base (called "quick" until 2026-12-21): the reference's learning settings on
     # the CPU statics, 12k episodes, one accurate grid evaluation at the end, a rolling checkpoint
     # every 4000 episodes. bench/sweep.py --preset cpu_study runs the study's cells on it.
