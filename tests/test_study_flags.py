@@ -326,8 +326,8 @@ def test_training_cylinder_defaults_are_the_references_and_a_wider_one_scales_r_
 def test_best_preset_is_fast_with_layernorm_and_the_noise_decaying():
     """``best`` differs from ``fast`` in the critic's LayerNorm and the exploration schedule alone (on
     either backend): 0.4 -> 0.1 over the 100k run's 98,720 learned episodes, one gradient step per
-    episode as in the reference. LayerNorm is static, so ``best`` compiles its own program (its run:
-    tests/test_trainer.py::test_best_preset_trains_with_layernorm_and_its_schedule)."""
+    episode as in the reference. LayerNorm is static, so best's settings compile their own program (their
+    run, on the quick preset: tests/test_trainer.py::test_quick_preset_learns_over_the_random_policy_...)."""
     for backend in ("cpu", "gpu"):
         best, fast = to_dict(make_config("best", backend=backend)), to_dict(make_config("fast", backend=backend))
         assert (best["td3"].pop("critic_layernorm"), fast["td3"].pop("critic_layernorm")) == (True, False)

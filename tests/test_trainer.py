@@ -389,18 +389,38 @@ LEARN_OVERRIDES = ["train.episodes=1500", "train.batch_jumps=250", "train.chunk_
                    "train.eval_targets=random:120:123", "train.eval_accurate=false"]
 
 
-def test_short_run_learns_over_the_random_policy(tmp_path):
-    """A real learning signal at CI size: after 1,500 episodes the deterministic policy earns, on
-    120 held-out training-cylinder targets (the run's own evaluation), more than twice the mean
-    reward of the 500 uniform-random warm-up jumps that the buffer holds."""
-    experiment, result = _run(tmp_path, "learn", preset="cpu_study", overrides=LEARN_OVERRIDES)
+def test_quick_preset_learns_over_the_random_policy_with_layernorm_and_its_schedule(tmp_path):
+    """A real learning signal at CI size, on the README's ``quick`` preset (the cpu_study statics with
+    best's learning settings) shrunk by LEARN_OVERRIDES: after 1,500 episodes the deterministic policy
+    earns, on 120 held-out training-cylinder targets (the run's own evaluation), more than three times
+    the mean reward of the 500 uniform-random warm-up jumps that the buffer holds (measured: 98.3
+    against 16.7, 5.9 times). The same run trains with
+    one update per learned episode and finite losses, its critic carries LayerNorm scale and bias that
+    training moved from their init (1, 0), the actor none, and the run records best's schedule
+    rescaled to its own 1,000 learned episodes. (One program for both checks: LayerNorm is static.)"""
+    experiment, result = _run(tmp_path, "learn", preset="quick", overrides=LEARN_OVERRIDES)
     buffer = experiment.state.buffer
     assert int(buffer.size[0]) == 1500
     # the warm-up episodes come first in the buffer (no learned episode starts before they end)
     random_reward = float(np.mean(np.asarray(buffer.data["reward"][0, :500])))
     learned_reward = result["eval"]["mean_reward"][0]
     # the reward is the objective; RPE needs more episodes (after 1,500 many targets still abort)
-    assert learned_reward > 2 * random_reward > 0, (learned_reward, random_reward)
+    assert learned_reward > 3 * random_reward > 0, (learned_reward, random_reward)
+    with open(tmp_path / "learn" / "agent_000" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert int(rows[-1]["episodes"]) == 1500
+    assert sum(int(r["updates"]) for r in rows) == 1500 - 500
+    assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
+    agent = experiment.state.agent
+    critic, actor = agent.critic_params["params"], agent.actor_params["params"]
+    assert sorted(k for k in critic if k.startswith("LayerNorm")) == ["LayerNorm_0", "LayerNorm_1", "LayerNorm_2"]
+    assert not any(k.startswith("LayerNorm") for k in actor)
+    scale, bias = np.asarray(critic["LayerNorm_1"]["scale"]), np.asarray(critic["LayerNorm_1"]["bias"])
+    assert np.all(np.isfinite(scale)) and not np.allclose(scale, 1.0) and not np.allclose(bias, 0.0)
+    saved = json.load(open(tmp_path / "learn" / "config.json"))
+    assert saved["td3"]["critic_layernorm"] is True
+    assert (saved["td3_hparams"]["expl_noise"], saved["td3_hparams"]["expl_noise_final"],
+            saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 1000.0, 1.0)
 
 
 @pytest.mark.parametrize("background", [True, False])
@@ -419,30 +439,3 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
     bad = lambda: f.lower(jax.ShapeDtypeStruct((2, 3), jnp.float32), jax.ShapeDtypeStruct((4, 4), jnp.float32)).compile()
     with pytest.raises(TypeError, match="dot_general"):
         _Compiling(bad, background=background)(x, y)  # at the call in the background, at once otherwise
-
-
-def test_best_preset_trains_with_layernorm_and_its_schedule(tmp_path):
-    """The ``best`` preset on a small budget (the cpu_study preset's static settings, the learning test's
-    overrides): it trains 1,000 episodes with one update per learned episode and finite losses, its
-    critic carries LayerNorm scale and bias that training moved away from their init (1, 0), the actor
-    none, and the run records its schedule."""
-    from jumpjax.runs.run_config import PRESETS, apply_overrides
-
-    cfg = apply_overrides(apply_overrides(make_config("best"), PRESETS["cpu_study"]), LEARN_OVERRIDES)
-    experiment = Experiment.create(cfg, str(tmp_path / "best"), [0], sweep_grid([]))
-    experiment.train(stop_after=1000, progress=False)
-    with open(tmp_path / "best" / "agent_000" / "metrics.csv") as f:
-        rows = list(csv.DictReader(f))
-    assert int(rows[-1]["episodes"]) == 1000
-    assert sum(int(r["updates"]) for r in rows) == 1000 - 500
-    assert all(np.isfinite(float(r["critic_loss"])) for r in rows if int(r["updates"]) > 0)
-    agent = experiment.state.agent
-    critic, actor = agent.critic_params["params"], agent.actor_params["params"]
-    assert sorted(k for k in critic if k.startswith("LayerNorm")) == ["LayerNorm_0", "LayerNorm_1", "LayerNorm_2"]
-    assert not any(k.startswith("LayerNorm") for k in actor)
-    scale, bias = np.asarray(critic["LayerNorm_1"]["scale"]), np.asarray(critic["LayerNorm_1"]["bias"])
-    assert np.all(np.isfinite(scale)) and not np.allclose(scale, 1.0) and not np.allclose(bias, 0.0)
-    saved = json.load(open(tmp_path / "best" / "config.json"))
-    assert saved["td3"]["critic_layernorm"] is True
-    assert (saved["td3_hparams"]["expl_noise"], saved["td3_hparams"]["expl_noise_final"],
-            saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 98_720.0, 1.0)
