@@ -87,6 +87,8 @@ STUDY = (
          "B = 1000 and the wider training cylinder: one program with slots1000"),
     Cell("layernorm_noise_decay_slots1000", {**BEST, "train.batch_jumps": 1000},
          "the best preset with B = 1000 pool slots (GPU default 5000): fresher actions, more pool iterations"),
+    Cell("layernorm_noise_decay_repeat1", {**BEST, "train.target_repeat": 1},
+         "the best preset with a new target every episode (the reference repeats each 6 times)"),
 )
 FIRST = ("reference", "twin", "updates2", "layernorm")  # bench/gpu_sweep.sh's default
 
