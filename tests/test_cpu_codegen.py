@@ -30,6 +30,18 @@ def test_apply_adds_the_flag_once_keeps_the_users_choice_and_waits_for_no_starte
     assert not cpu_codegen.apply() and "XLA_FLAGS" not in os.environ
 
 
+def test_no_flag_for_a_jaxlib_whose_xla_dropped_it(monkeypatch):
+    """jaxlib 0.11.2's XLA aborts on the unknown flag (the GPU image): from 0.10 on it is not set."""
+    assert cpu_codegen.known_to("0.9.2") and cpu_codegen.known_to("0.4.35")
+    assert not any(cpu_codegen.known_to(v) for v in ("0.10.0", "0.11.2", "1.0.0", None, "", "dev"))
+    monkeypatch.setattr(determinism, "backend_started", lambda: False)
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr(cpu_codegen, "_jaxlib_version", lambda: "0.11.2")
+    assert not cpu_codegen.apply() and "XLA_FLAGS" not in os.environ
+    monkeypatch.setattr(cpu_codegen, "_jaxlib_version", lambda: "0.9.2")
+    assert cpu_codegen.apply() and os.environ["XLA_FLAGS"] == cpu_codegen.FLAG
+
+
 def _flags_after_import(xla_flags):
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     if xla_flags is not None:
