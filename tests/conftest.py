@@ -102,12 +102,15 @@ def diverse_targets(n_per_kind=8, seed=0):
     return np.column_stack([xy, z])
 
 
-def load_bench_fddp():
-    """bench/fddp.py as a module (the bench scripts are not a package)."""
+def load_bench(name):
+    """bench/<name>.py as the module ``bench_<name>`` (the bench scripts are not a package); it is
+    registered in ``sys.modules``, where dataclasses look their module up."""
     import importlib.util
+    import sys
 
-    path = os.path.join(os.path.dirname(__file__), "..", "bench", "fddp.py")
-    spec = importlib.util.spec_from_file_location("bench_fddp", path)
+    path = os.path.join(os.path.dirname(__file__), "..", "bench", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module

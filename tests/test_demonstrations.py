@@ -56,14 +56,9 @@ def test_cloning_needs_demonstrations_and_a_sane_weight():
 
 def _consistency_script():
     """bench/demo_consistency.py as a module."""
-    import importlib.util
-    import os
+    from conftest import load_bench
 
-    spec = importlib.util.spec_from_file_location(
-        "demo_consistency", os.path.join(os.path.dirname(__file__), "..", "bench", "demo_consistency.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("demo_consistency")
 
 
 def test_consistency_separates_a_function_of_the_target_from_noise():

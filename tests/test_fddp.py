@@ -9,7 +9,7 @@ pytest.importorskip("crocoddyl", reason="the FDDP baseline needs the fddp extra:
 
 from jumpjax.baselines import fddp  # noqa: E402
 from jumpjax.jump.model import MJCF_PATH, Q0, load  # noqa: E402
-from conftest import load_bench_fddp
+from conftest import load_bench
 
 pytestmark = pytest.mark.cpu_seconds(45)  # scheduling only (conftest.py)
 
@@ -106,11 +106,11 @@ def test_bench_rejects_a_malformed_target_file(tmp_path):
     targets = tmp_path / "targets.csv"
     targets.write_text("x,y,z\n0.2,0.0,0.3\n0.0,0.0,-0.5\n")
     with pytest.raises(ValueError, match="target #1"):
-        load_bench_fddp().select_targets(str(targets))
+        load_bench("fddp").select_targets(str(targets))
 
 
 def test_bench_runs_and_resumes(tmp_path):
-    bench = load_bench_fddp()
+    bench = load_bench("fddp")
     targets = tmp_path / "targets.csv"
     targets.write_text("x,y,z\n0.2,0.0,0.3\n-0.1,0.1,0.35\n")
     out = tmp_path / "out"

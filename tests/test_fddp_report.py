@@ -14,7 +14,7 @@ import eval as eval_cli
 from jumpjax.evaluation import fddp_report, figures
 from jumpjax.task.targets import back_mask, front_mask
 from jumpjax.task.targets import test_grid as grid_targets
-from conftest import load_bench_fddp
+from conftest import load_bench
 
 FRONT, BACK = (0.3, 0.0, 0.35), (-0.3, 0.1, 0.4)  # one target in each of the paper's masks
 THIRD = (0.5, 0.2, 0.3)  # a target only the authors have
@@ -194,7 +194,7 @@ def test_learning_curve_draws_fddp_levels(tmp_path):
 def test_resume_drops_a_row_cut_short(tmp_path):
     path = tmp_path / "targets.csv"
     path.write_text("index,x\n0,0.1\n1,0.")
-    bench = load_bench_fddp()
+    bench = load_bench("fddp")
     assert bench.repair_tail(path) and path.read_text() == "index,x\n0,0.1\n"
     assert not bench.repair_tail(path)
     assert [row["index"] for row in bench.read_rows(path)] == [0.0]

@@ -1,8 +1,6 @@
 """bench/oracle_gap.py's bookkeeping on made-up per-target numbers: the gap bins and the reward check."""
 
-import importlib.util
 import os
-import sys
 
 import numpy as np
 import pytest
@@ -10,11 +8,10 @@ import pytest
 from jumpjax.task import targets as target_sets
 from jumpjax.task.targets import TEST_HEIGHTS, TEST_RADII, back_mask, front_mask
 
+from conftest import load_bench
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-spec = importlib.util.spec_from_file_location("bench_oracle_gap", os.path.join(ROOT, "bench", "oracle_gap.py"))
-gap = importlib.util.module_from_spec(spec)
-sys.modules[spec.name] = gap
-spec.loader.exec_module(gap)
+gap = load_bench("oracle_gap")
 
 
 def test_bins_recover_a_gap_that_grows_with_height_and_the_saturated_actions():

@@ -2,20 +2,15 @@
 
 import csv
 import gzip
-import importlib.util
-import os
 
 import numpy as np
 import pytest
 
-ROOT = os.path.join(os.path.dirname(__file__), "..")
+from conftest import load_bench
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("rpe_bins", os.path.join(ROOT, "bench", "rpe_bins.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("rpe_bins")
 
 
 # four targets: front near (r 0.1), front far (r 0.5), back near, and one outside both masks (z 0.6)

@@ -1,11 +1,9 @@
 """bench/sweep.py: the study's grouping into programs, and the summariser recomputing a hand-made
 table from fake run directories (numbers written by the test, statistics computed here)."""
 
-import importlib.util
 import json
 import os
 import re
-import sys
 
 import numpy as np
 import pytest
@@ -14,18 +12,12 @@ from jumpjax.runs import run_config
 from jumpjax.runs.run_config import make_config
 from jumpjax.runs.run_dir import Agent, RunDir
 
+from conftest import load_bench
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _load_sweep():
-    spec = importlib.util.spec_from_file_location("bench_sweep", os.path.join(ROOT, "bench", "sweep.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-sweep = _load_sweep()
+sweep = load_bench("sweep")
 
 # per agent: front, back, feasible on the grid, then on the random targets
 REFERENCE = dict(grid=[(18.8, 16.8, 327), (20.1, 15.2, 301), (23.7, 19.0, 290)],
