@@ -44,14 +44,14 @@ def bins(agents: list[dict[str, np.ndarray]], radii: list[float]) -> list[dict]:
     """The table's rows: side x radius band, with the band's share of its side's targets."""
     from jumpjax.task.targets import back_mask, front_mask
 
+    radius = [np.hypot(a["target_x"], a["target_y"]) for a in agents]
+    targets = [np.stack([a["target_x"], a["target_y"], a["target_z"]], 1) for a in agents]
     rows = []
     for side, mask_of in (("front", front_mask), ("back", back_mask)):
+        side_masks = [np.asarray(mask_of(t)) for t in targets]
         for lo, hi in [(None, None)] + list(zip(radii[:-1], radii[1:])):
             means, pooled, shares = [], [], []
-            for a in agents:
-                targets = np.stack([a["target_x"], a["target_y"], a["target_z"]], 1)
-                side_mask = np.asarray(mask_of(targets))
-                r = np.hypot(a["target_x"], a["target_y"])
+            for a, r, side_mask in zip(agents, radius, side_masks):
                 band = side_mask if lo is None else side_mask & (r >= lo) & (r < hi)
                 shares.append(band.sum() / max(side_mask.sum(), 1))
                 if band.any():

@@ -130,7 +130,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # episodes, 4 seeds each; random:500:1 within 10 %: 294 +- 35 against 225 +- 30 for LayerNorm alone,
     # 184 +- 26 for the previous best (the decaying noise with 2 updates per episode) and 98 +- 16 for
     # the reference; BENCHMARKS.md "The critic's architecture on the CPU"). LayerNorm is static, so
-    # best compiles its own program. Provisional: its 100k-episode GPU check has not run.
+    # best compiles its own program. At 100k on one H100 (4 seeds, MuJoCo C): 9.9 / 11.5 / 486 on the
+    # grid (BENCHMARKS.md "`best` at 100k on one H100").
     "best": {**FAST_SIM, **BEST_LEARNING},
     # "fast" on a domain-randomised robot: one perturbation per training jump (DR_RANGES)
     "dr": {**FAST_SIM, "sim.randomize": DR_RANGES},
