@@ -6,8 +6,8 @@
 #   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
 #               XLA cache folder (cold), then again with the same folder (warm); wall clock of each
 #               process from the shell, plus train.py's own compile / training split (result.json).
-#   throughput  bench/throughput.py's pool at steady state, fast and accurate modes ($POOL, default
-#               32768:10,8192:10), no MuJoCo C baseline.
+#   throughput  bench/throughput.py's pool at steady state, $MODES (default fast,accurate) over $POOL
+#               (default 32768:10,8192:10), no MuJoCo C baseline.
 #   seeds8      8 seeds in one program against 8 single runs one after another, all with
 #               $SEEDS8_EPISODES episodes (default 12000) and one warm cache (the singles share it
 #               from the first); wall clock of each process.
@@ -36,7 +36,7 @@ case ",$parts," in *,cold_warm,*)
     cp "/tmp/t_$r/agent_000/metrics.csv" "$out/metrics_$r.csv" 2>/dev/null; done ;;
 esac
 case ",$parts," in *,throughput,*)
-  timed throughput python3 bench/throughput.py --modes fast,accurate --pool "${POOL:-32768:10,8192:10}" --c-jumps 0 \
+  timed throughput python3 bench/throughput.py --modes "${MODES:-fast,accurate}" --pool "${POOL:-32768:10,8192:10}" --c-jumps 0 \
     --repeats 3 --out "$out/throughput.json" ;;
 esac
 case ",$parts," in *,seeds8,*)
