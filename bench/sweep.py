@@ -87,6 +87,10 @@ STUDY = (
          "B = 1000 and the wider training cylinder: one program with slots1000"),
     Cell("layernorm_noise_decay_slots1000", {**BEST, "train.batch_jumps": 1000},
          "the best preset with B = 1000 pool slots (GPU default 5000): fresher actions, more pool iterations"),
+    Cell("layernorm_noise_decay_slots250", {**BEST, "train.batch_jumps": 250},
+         "the best preset with B = 250 pool slots: nearer the CPU's 125, whose best met the paper within 25k"),
+    Cell("layernorm_noise_decay_closed_form", {**BEST, "sim.ik": "closed_form"},
+         "the best preset with the CPU presets' closed-form IK (GPU: B 5000): the IK's share of the CPU's 25k result"),
     Cell("layernorm_noise_decay_repeat1", {**BEST, "train.target_repeat": 1},
          "the best preset with a new target every episode (the reference repeats each 6 times)"),
 )
