@@ -75,6 +75,26 @@ def test_one_update_per_episode_after_the_warm_up(harvested, expected):
     assert int(trainer.updates_due(jnp.int32(harvested), cfg, cfg.train_params)) == expected
 
 
+def test_one_agent_runs_without_vmap_so_its_per_agent_cond_stays_a_cond():
+    """``per_agent`` is ``vmap`` over the agents' leading axis, except that one agent is run as
+    itself: a ``lax.cond`` on an agent's own value (TD3's delayed actor step) then skips the branch
+    not taken, where under ``vmap`` it becomes a ``select`` that computes both. Same values either way."""
+    def f(x, scale):
+        return jax.lax.cond(x[0] > 0, lambda v: v * scale, lambda v: v - 1.0, x), scale + 1.0
+
+    for agents in (1, 3):
+        x = (jnp.arange(agents * 2.0).reshape(agents, 2) + 1.0).at[1:2].multiply(-1.0)  # agent 1 takes the other branch
+        scale = jnp.arange(agents, dtype=x.dtype) + 2.0
+        got = trainer.per_agent(f, x, scale)
+        expected = [np.where(np.asarray(x)[:, :1] > 0, np.asarray(x) * np.asarray(scale)[:, None], np.asarray(x) - 1.0),
+                    np.asarray(scale) + 1.0]  # by hand
+        for g, e in zip(got, expected, strict=True):
+            assert g.shape == e.shape
+            np.testing.assert_array_equal(g, e)
+        primitives = {e.primitive.name for e in jax.make_jaxpr(lambda x, s: trainer.per_agent(f, x, s))(x, scale).jaxpr.eqns}
+        assert ("cond" in primitives) == (agents == 1), primitives
+
+
 def test_update_ratio_is_traced_per_agent():
     """``train.updates_per_episode`` is a traced field: agents of one program may differ in it
     (floor((harvested - warm-up) * ratio), here 40 beyond the warm-up)."""

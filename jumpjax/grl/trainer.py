@@ -226,10 +226,23 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
     """One pool iteration of every agent (leading axis A): refill the free slots, advance all
     A x B slots K steps as one flat batch of jumps, harvest up to ``end`` episodes, run the updates
     due. The per-agent steps are vmapped; the physics is not vmapped over agents (``pool.advance``)."""
-    states, update_keys = jax.vmap(lambda s, h: _refill(sim, cfg, s, h))(states, hps)
+    states, update_keys = per_agent(lambda s, h: _refill(sim, cfg, s, h), states, hps)
     slots, useful = pool.advance(sim, hps.sim, states.slots, cfg.train.pool_steps)
     learn = lambda s, h, sm, u, k: _harvest_and_learn(sim, cfg, s, h, end, sm, u, k, demos)
-    return jax.vmap(learn)(states.replace(slots=slots), hps, sums, useful, update_keys)
+    return per_agent(learn, states.replace(slots=slots), hps, sums, useful, update_keys)
+
+
+def per_agent(f, *stacked):
+    """``jax.vmap(f)`` over the agents' leading axis; with one agent, ``f`` on the agent itself.
+
+    Why: under ``vmap`` a ``lax.cond`` on a per-agent value becomes a ``select`` that runs both
+    branches, so TD3's delayed actor step (``td3.update``) would run on every update. With one
+    agent (a single-seed run) nothing needs batching, and the cond skips it (BENCHMARKS.md,
+    "One agent without vmap")."""
+    if jax.tree.leaves(stacked)[0].shape[0] != 1:
+        return jax.vmap(f)(*stacked)
+    out = f(*jax.tree.map(lambda x: x[0], stacked))
+    return jax.tree.map(lambda x: jnp.expand_dims(x, 0), out)
 
 
 def demo_gap(actor_params, demos: Demonstrations, cfg: RunConfig):
