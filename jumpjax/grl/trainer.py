@@ -225,7 +225,8 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
                demos: Demonstrations | None = None):
     """One pool iteration of every agent (leading axis A): refill the free slots, advance all
     A x B slots K steps as one flat batch of jumps, harvest up to ``end`` episodes, run the updates
-    due. The per-agent steps are vmapped; the physics is not vmapped over agents (``pool.advance``)."""
+    due. The per-agent steps are vmapped (``per_agent``: one agent is not); the physics is not vmapped
+    over agents (``pool.advance``)."""
     states, update_keys = per_agent(lambda s, h: _refill(sim, cfg, s, h), states, hps)
     slots, useful = pool.advance(sim, hps.sim, states.slots, cfg.train.pool_steps)
     learn = lambda s, h, sm, u, k: _harvest_and_learn(sim, cfg, s, h, end, sm, u, k, demos)
