@@ -6,7 +6,7 @@ single agent without ``vmap``. Each variant runs ``--updates`` updates in one ``
 filled buffer of ``--buffer`` transitions; the variants are timed interleaved, ``--repeats``
 times, and the best is reported (this machine is noisy). Prints the versions first, a table last.
 
-  python bench/td3_update.py                      # the quick preset's TD3 (hidden 256, batch 256, LayerNorm critic)
+  python bench/td3_update.py                      # the quick preset's TD3 (hidden 256, batch 256, LayerNorm critic), 4 agents last
   python bench/td3_update.py --preset best --out results/td3_update_cpu.json
 """
 
@@ -33,8 +33,9 @@ from jumpjax.grl import trainer  # noqa: E402
 from jumpjax.runs.run_config import make_config  # noqa: E402
 
 
-def variants(cfg, n_updates: int, capacity: int):
-    """name -> (jitted function, its arguments): the same n_updates updates, three ways."""
+def variants(cfg, n_updates: int, capacity: int, agents: int):
+    """name -> (jitted function, its arguments): the same n_updates updates, four ways (the last
+    for ``agents`` agents at once)."""
     tc, hp = cfg.td3, cfg.td3_hparams
     obs_dim, act_dim = 6, 5
     rng = np.random.default_rng(0)
@@ -52,13 +53,15 @@ def variants(cfg, n_updates: int, capacity: int):
             return td3.update(carry[0], replay.sample(buf, sample_key, tc.batch_size), step_key, tc, hp)
         return jax.lax.fori_loop(0, n_updates, body, (agent, losses))
 
-    one = lambda tree: jax.tree.map(lambda x: x[None], tree)
+    stack = lambda tree, n: jax.tree.map(lambda x: jnp.stack([x] * n), tree)
     key = jax.random.PRNGKey(1)
-    stacked = (one(state), one(key), one(buffer))
+    stacked = lambda n: (stack(state, n), jax.random.split(key, n), stack(buffer, n))
     return {
         "plain": (jax.jit(updates), (state, key, buffer)),
-        "vmap over 1 agent": (jax.jit(jax.vmap(updates)), stacked),
-        "trainer.per_agent, 1 agent": (jax.jit(lambda *a: trainer.per_agent(updates, *a)), stacked),
+        "vmap over 1 agent": (jax.jit(jax.vmap(updates)), stacked(1)),
+        "trainer.per_agent, 1 agent": (jax.jit(lambda *a: trainer.per_agent(updates, *a)), stacked(1)),
+        f"trainer.per_agent, {agents} agents (vmap), per agent": (jax.jit(lambda *a: trainer.per_agent(updates, *a)),
+                                                                  stacked(agents)),
     }
 
 
@@ -68,15 +71,16 @@ def main(argv=None) -> int:
     parser.add_argument("--updates", type=int, default=100)
     parser.add_argument("--buffer", type=int, default=5000)
     parser.add_argument("--repeats", type=int, default=4)
+    parser.add_argument("--agents", type=int, default=4, help="agents of the last variant (one vmapped program)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    if min(args.updates, args.buffer, args.repeats) < 1:
-        parser.error("--updates, --buffer and --repeats must be >= 1")
+    if min(args.updates, args.buffer, args.repeats, args.agents) < 1:
+        parser.error("--updates, --buffer, --repeats and --agents must be >= 1")
     device = jax.devices()[0]
     print("jax", jax.__version__, device.platform, device.device_kind)
     cfg = make_config(args.preset, backend=device.platform)
     print(cfg.td3)
-    runs = variants(cfg, args.updates, args.buffer)
+    runs = variants(cfg, args.updates, args.buffer, args.agents)
     for f, a in runs.values():
         jax.block_until_ready(f(*a))  # compile
     ms = {name: [] for name in runs}
@@ -84,14 +88,16 @@ def main(argv=None) -> int:
         for name, (f, a) in runs.items():
             t0 = time.perf_counter()
             jax.block_until_ready(f(*a))
-            ms[name].append((time.perf_counter() - t0) / args.updates * 1e3)
+            per = args.agents if name.endswith("per agent") else 1
+            ms[name].append((time.perf_counter() - t0) / args.updates / per * 1e3)
     print("\n| variant | ms per update (best) | all repeats |\n|---|---|---|")
     for name, values in ms.items():
         print(f"| {name} | {min(values):.2f} | {' '.join(f'{v:.2f}' for v in values)} |")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(dict(jax=jax.__version__, device=device.device_kind, preset=args.preset, td3=str(cfg.td3),
-                           updates=args.updates, buffer=args.buffer, ms_per_update=ms), f, indent=1)
+                           updates=args.updates, buffer=args.buffer, agents=args.agents,
+                           ms_per_update=ms), f, indent=1)
     return 0
 
 
