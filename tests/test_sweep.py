@@ -131,6 +131,17 @@ def test_cells_group_into_programs_by_their_static_overrides():
     # the study's layernorm_noise_decay cell is the best preset on top of fast
     assert run_config.PRESETS["best"] == {**run_config.FAST_SIM, **dict(
         (c.name, c.overrides) for c in sweep.STUDY)["layernorm_noise_decay"]}
+    # each layernorm_noise_decay_* cell is best plus exactly the one change its name says
+    cells = dict((c.name, c.overrides) for c in sweep.STUDY)
+    best = cells["layernorm_noise_decay"]
+    changes = {"slots1000": {"train.batch_jumps": 1000}, "slots250": {"train.batch_jumps": 250},
+               "closed_form": {"sim.ik": "closed_form"}, "repeat1": {"train.target_repeat": 1},
+               "updates2": {"train.updates_per_episode": 2.0},
+               "cylinder": {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}}
+    assert sorted(n for n in cells if n.startswith("layernorm_noise_decay_")) == sorted(
+        f"layernorm_noise_decay_{k}" for k in changes)
+    for suffix, change in changes.items():
+        assert cells[f"layernorm_noise_decay_{suffix}"] == {**best, **change}, suffix
     # every cell's overrides are valid config fields
     for cell in sweep.STUDY:
         cfg = make_config("tiny", sweep._override_strings({k: 1.0 if v == sweep.RUN else v for k, v in cell.overrides.items()}))
