@@ -34,8 +34,8 @@ from jumpjax.runs.run_config import make_config  # noqa: E402
 
 
 def variants(cfg, n_updates: int, capacity: int, agents: int):
-    """name -> (jitted function, its arguments): the same n_updates updates, four ways (the last
-    for ``agents`` agents at once)."""
+    """name -> (jitted function, its arguments, agents it updates): the same n_updates updates,
+    four ways (the last for ``agents`` agents at once)."""
     tc, hp = cfg.td3, cfg.td3_hparams
     obs_dim, act_dim = 6, 5
     rng = np.random.default_rng(0)
@@ -57,11 +57,11 @@ def variants(cfg, n_updates: int, capacity: int, agents: int):
     key = jax.random.PRNGKey(1)
     stacked = lambda n: (stack(state, n), jax.random.split(key, n), stack(buffer, n))
     return {
-        "plain": (jax.jit(updates), (state, key, buffer)),
-        "vmap over 1 agent": (jax.jit(jax.vmap(updates)), stacked(1)),
-        "trainer.per_agent, 1 agent": (jax.jit(lambda *a: trainer.per_agent(updates, *a)), stacked(1)),
-        f"trainer.per_agent, {agents} agents (vmap), per agent": (jax.jit(lambda *a: trainer.per_agent(updates, *a)),
-                                                                  stacked(agents)),
+        "plain": (jax.jit(updates), (state, key, buffer), 1),
+        "vmap over 1 agent": (jax.jit(jax.vmap(updates)), stacked(1), 1),
+        "trainer.per_agent, 1 agent": (jax.jit(lambda *a: trainer.per_agent(updates, *a)), stacked(1), 1),
+        f"trainer.per_agent, {agents} agents (vmap), per agent": (
+            jax.jit(lambda *a: trainer.per_agent(updates, *a)), stacked(agents), agents),
     }
 
 
@@ -81,15 +81,14 @@ def main(argv=None) -> int:
     cfg = make_config(args.preset, backend=device.platform)
     print(cfg.td3)
     runs = variants(cfg, args.updates, args.buffer, args.agents)
-    for f, a in runs.values():
+    for f, a, _ in runs.values():
         jax.block_until_ready(f(*a))  # compile
     ms = {name: [] for name in runs}
     for _ in range(args.repeats):
-        for name, (f, a) in runs.items():
+        for name, (f, a, n_agents) in runs.items():
             t0 = time.perf_counter()
             jax.block_until_ready(f(*a))
-            per = args.agents if name.endswith("per agent") else 1
-            ms[name].append((time.perf_counter() - t0) / args.updates / per * 1e3)
+            ms[name].append((time.perf_counter() - t0) / args.updates / n_agents * 1e3)
     print("\n| variant | ms per update (best) | all repeats |\n|---|---|---|")
     for name, values in ms.items():
         print(f"| {name} | {min(values):.2f} | {' '.join(f'{v:.2f}' for v in values)} |")
