@@ -202,6 +202,30 @@ def test_single_step_episodes_regress_onto_reward():
     np.testing.assert_array_equal(y, batch["reward"])
 
 
+@pytest.mark.parametrize("cfg", [SINGLE, TWIN], ids=["single", "twin"])
+def test_terminal_update_is_the_bootstrapped_update_of_an_all_done_batch(cfg):
+    """``terminal=True`` (GRL's trainer: every jump ends its episode) skips the target networks, so
+    it must give the same state as the full target on a batch with done == 1, over two updates (the
+    second runs the delayed actor step and the soft updates): the same target y bit for bit, and
+    the same parameters up to the round-off of a differently fused gradient (about 1e-9 here)."""
+    hp = td3.TD3Hparams(actor_lr=1e-2, critic_lr=1e-2, tau=0.5, reward_scale=0.5)
+    batch = make_batch(1, done=1.0)
+    terminal = jax.jit(functools.partial(td3.update, terminal=True), static_argnums=3)
+    full, fast = fresh_state(cfg, 0), fresh_state(cfg, 0)
+    for i in range(2):
+        full, full_metrics = update(full, batch, jax.random.key(i), cfg, hp)
+        fast, fast_metrics = terminal(fast, batch, jax.random.key(i), cfg, hp)
+        for a, b in zip(jax.tree.leaves((full, full_metrics)), jax.tree.leaves((fast, fast_metrics)), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    y = jax.jit(functools.partial(td3.td_target, terminal=True), static_argnums=3)(
+        full, batch, jax.random.key(0), cfg, hp)
+    np.testing.assert_array_equal(y, np.float32(0.5) * batch["reward"])
+    # the target networks are not read: poisoning them changes nothing
+    poisoned = full.replace(target_critic_params=jax.tree.map(lambda p: p * np.nan, full.target_critic_params))
+    assert same(terminal(poisoned, batch, jax.random.key(5), cfg, hp)[0].critic_params,
+                terminal(full, batch, jax.random.key(5), cfg, hp)[0].critic_params)
+
+
 def test_actor_loss_adam_step_and_soft_update_match_numpy():
     cfg = dataclasses.replace(SINGLE, policy_delay=1)
     hp = td3.TD3Hparams(actor_lr=1e-3, critic_lr=1e-3, tau=0.1)

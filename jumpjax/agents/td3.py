@@ -252,9 +252,14 @@ def target_policy_action(key, target_actor_params: Params, next_obs: jax.Array, 
     return jnp.clip(action + jnp.clip(noise, -hp.noise_clip, hp.noise_clip), -1.0, 1.0)
 
 
-def td_target(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams) -> jax.Array:
+def td_target(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams, terminal: bool = False
+              ) -> jax.Array:
     """y = reward_scale * r + discount * (1 - done) * min_k Q_target_k(s', a'), shape (B,).
-    With one critic the min is that critic's value."""
+    With one critic the min is that critic's value. ``terminal`` (static): the caller guarantees
+    done == 1 for the whole batch, so y = reward_scale * r, the same value, without evaluating the
+    target networks (GRL's single-step jumps: a third of an update's forward passes)."""
+    if terminal:
+        return jax.lax.stop_gradient(hp.reward_scale * batch["reward"])
     next_action = target_policy_action(key, state.target_actor_params, batch["next_obs"], cfg, hp)
     next_q = critic_values(state.target_critic_params, batch["next_obs"], next_action, cfg).min(axis=0)
     y = hp.reward_scale * batch["reward"] + hp.discount * (1.0 - batch["done"]) * next_q
@@ -303,8 +308,8 @@ def _delayed_update(state: TD3State, obs, cfg: TD3Config, hp: TD3Hparams, demo=N
     )
 
 
-def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams, demo: Batch | None = None
-           ) -> tuple[TD3State, dict]:
+def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams, demo: Batch | None = None,
+           terminal: bool = False) -> tuple[TD3State, dict]:
     """One critic gradient step; on every ``policy_delay``-th call also the
     actor step and soft target updates.
 
@@ -312,10 +317,12 @@ def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams, d
     key: only used for the twin critic's target smoothing noise.
     demo: an optional behaviour-cloning batch, obs (D, obs_dim) and action (D, act_dim), for the
     actor step (``_actor_loss``); None is plain TD3.
+    terminal (static): every transition of ``batch`` has done == 1 (``td_target``); the update is
+    the same, without the bootstrap's forward passes.
     metrics: critic_loss (before the step), actor_loss (most recent actor
     update, NaN before the first), q_mean (mean Q_1 on the batch before the step).
     """
-    y = td_target(state, batch, key, cfg, hp)
+    y = td_target(state, batch, key, cfg, hp, terminal)
     (critic_loss, q), grads = jax.value_and_grad(_critic_loss, has_aux=True)(state.critic_params, batch, y, cfg)
     critic_params, critic_opt_state = _descend(
         _critic_optimizer(cfg), grads, state.critic_opt_state, state.critic_params, hp.critic_lr

@@ -203,7 +203,7 @@ def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hp
         batch = replay.sample(buffer, sample_key, cfg.td3.batch_size)
         demo = None if demos is None else demos.sample(
             jax.random.fold_in(step_key, DEMO_STREAM), cfg.td3.batch_size, observe)  # the key stream of plain GRL is untouched
-        return td3.update(agent, batch, step_key, cfg.td3, hp.td3, demo)
+        return td3.update(agent, batch, step_key, cfg.td3, hp.td3, demo, terminal=True)  # every jump ends its episode
 
     agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
     extra = {} if demos is None else dict(demo_gap=demo_gap(agent.actor_params, demos, cfg))
