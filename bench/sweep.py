@@ -50,6 +50,9 @@ NOISE_DECAY_UPDATES2 = {**NOISE_DECAY, "train.updates_per_episode": 2.0}
 # The `best` preset on top of `fast` (run_config.PRESETS): LayerNorm in the critic, the decaying noise.
 BEST = {"td3.critic_layernorm": True, **NOISE_DECAY}
 
+# The accurate solver settings (= jumpjax.jump.config.ACCURATE_SOLVER): float64, Newton 4, line search 4.
+ACCURATE = {"sim.float64": True, "sim.solver_iterations": 4, "sim.ls_iterations": 4}
+
 # Training targets over the test grid's extent (the reference's cylinder is r <= 0.65, z <= 0.5).
 GRID_EXTENT = {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}
 
@@ -80,7 +83,7 @@ STUDY = (
     Cell("cylinder", GRID_EXTENT, "training targets over the test grid's extent (r <= 0.78, z <= 0.6)"),
     Cell("layernorm_noise_decay_cylinder", {**BEST, **GRID_EXTENT},
          "the best preset trained over the grid's extent: one program with layernorm"),
-    Cell("accurate", {"sim.float64": True, "sim.solver_iterations": 4, "sim.ls_iterations": 4},
+    Cell("accurate", ACCURATE,
          "trained with the accurate settings (float64, Newton 4/4): the check of a fast preset (a no-op on paper)"),
     Cell("slots1000", {"train.batch_jumps": 1000}, "B = 1000 pool slots (GPU default 5000): actions ~1000 updates old"),
     Cell("slots1000_cylinder", {"train.batch_jumps": 1000, **GRID_EXTENT},
@@ -91,6 +94,8 @@ STUDY = (
          "the best preset with B = 250 pool slots: nearer the CPU's 125, whose best met the paper within 25k"),
     Cell("layernorm_noise_decay_closed_form", {**BEST, "sim.ik": "closed_form"},
          "the best preset with the CPU presets' closed-form IK (GPU: B 5000): the IK's share of the CPU's 25k result"),
+    Cell("layernorm_noise_decay_accurate", {**BEST, **ACCURATE},
+         "the best preset trained with the accurate settings: issue 8's fast-mode check on the preset users train"),
     Cell("layernorm_noise_decay_repeat1", {**BEST, "train.target_repeat": 1},
          "the best preset with a new target every episode (the reference repeats each 6 times)"),
 )

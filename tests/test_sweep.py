@@ -136,12 +136,14 @@ def test_cells_group_into_programs_by_their_static_overrides():
     best = cells["layernorm_noise_decay"]
     changes = {"slots1000": {"train.batch_jumps": 1000}, "slots250": {"train.batch_jumps": 250},
                "closed_form": {"sim.ik": "closed_form"}, "repeat1": {"train.target_repeat": 1},
-               "updates2": {"train.updates_per_episode": 2.0},
+               "updates2": {"train.updates_per_episode": 2.0}, "accurate": cells["accurate"],
                "cylinder": {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}}
     assert sorted(n for n in cells if n.startswith("layernorm_noise_decay_")) == sorted(
         f"layernorm_noise_decay_{k}" for k in changes)
     for suffix, change in changes.items():
         assert cells[f"layernorm_noise_decay_{suffix}"] == {**best, **change}, suffix
+    from jumpjax.jump.config import ACCURATE_SOLVER
+    assert cells["accurate"] == {f"sim.{k}": v for k, v in ACCURATE_SOLVER.items()}
     # every cell's overrides are valid config fields
     for cell in sweep.STUDY:
         cfg = make_config("tiny", sweep._override_strings({k: 1.0 if v == sweep.RUN else v for k, v in cell.overrides.items()}))
