@@ -7,7 +7,8 @@ Reads study run directories (``bench/sweep.py``'s: ``result.json`` for the grid 
 MuJoCo C), pools the agents of each side, and prints per target set and metric the mean ± sample
 SD of each side and fast − accurate with its Welch 95 % interval. The issue's bar: within 1 point
 of mean RPE and within 2 % of the accurate side's feasible count. "inside" means the whole
-interval lies within the bar (equivalence shown); "point" means only the difference does.
+interval lies within the bar (equivalence shown); "point" means only the difference does;
+"outside" says which side the difference favours (lower RPE, more feasible targets is better).
 
   python bench/fast_check.py --fast results/h100_best_fast_vs_accurate/layernorm_noise_decay \\
       --accurate results/h100_best_fast_vs_accurate/layernorm_noise_decay_accurate
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import statistics
 import sys
@@ -71,7 +71,9 @@ def table(fast: list[str], accurate: list[str]) -> str:
         for metric, label in METRICS:
             diff, low, high = welch(f[metric], a[metric])
             bar = 1.0 if metric != "n_feasible" else 0.02 * statistics.fmean(a[metric])
-            verdict = "inside" if -bar <= low and high <= bar else ("point" if abs(diff) <= bar else "outside")
+            better = diff > 0 if metric == "n_feasible" else diff < 0
+            verdict = ("inside" if -bar <= low and high <= bar else "point" if abs(diff) <= bar
+                       else f"outside, fast {'better' if better else 'worse'}")
             show = lambda v: f"{statistics.fmean(v):.1f} ± {statistics.stdev(v):.1f} (n {len(v)})"
             lines.append(f"| {source} | {label} | {show(f[metric])} | {show(a[metric])} | "
                          f"{diff:+.1f} [{low:+.1f}, {high:+.1f}] | ±{bar:.1f} | {verdict} |")
