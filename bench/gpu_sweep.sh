@@ -18,7 +18,9 @@
 #
 # Environment: MUJOCO_C=1 evaluates each program's agents on the 726 grid in MuJoCo C
 # (eval.py --engine mujoco, C_WORKERS processes, default 12) in the background as soon as the
-# program ends, while the next one trains; it is stopped at the deadline. CKPT=1 packs each agent's
+# program ends, while the next one trains; it is stopped at the deadline. EVAL_SIM="ik=numeric"
+# (space-separated FIELD=VALUE items) evaluates there with those SimConfig fields changed: a cell
+# trained on the closed-form IK, evaluated on the reference's numeric one. CKPT=1 packs each agent's
 # last checkpoint into $OUT/checkpoints.tar. The device returns at most 8 files, so the study
 # comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it.
 set -u
@@ -32,8 +34,9 @@ mujoco_c() {  # evaluate every finished program in MuJoCo C once, in the backgro
     for r in "$study"/*/result.json; do
       d=$(dirname "$r"); [ -e "$r" ] && [ ! -e "$d/.c_started" ] || continue
       touch "$d/.c_started"; echo "[gpu_sweep] MuJoCo C evaluation of $d started"
+      sims=(); for item in ${EVAL_SIM:-}; do sims+=(--sim "$item"); done
       timeout $(( end - $(date +%s) )) python3 eval.py "$d" --all-agents --engine mujoco --workers "${C_WORKERS:-12}" \
-        --out "$d/eval_mujoco" --no-progress > "$d/eval_mujoco.log" 2>&1 &
+        ${sims[@]+"${sims[@]}"} --out "$d/eval_mujoco" --no-progress > "$d/eval_mujoco.log" 2>&1 &
     done
     [ -e "$study/.sweep_done" ] && break; sleep 5
   done
