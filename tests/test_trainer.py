@@ -95,6 +95,35 @@ def test_one_agent_runs_without_vmap_so_its_per_agent_cond_stays_a_cond():
         assert ("cond" in primitives) == (agents == 1), primitives
 
 
+def test_training_updates_never_read_the_target_networks():
+    """GRL's transitions are all terminal, so ``trainer.gradient_step`` regresses the critic onto
+    the reward alone: target networks poisoned with NaN change nothing, and the critic's first
+    step is the one towards y = r (recomputed here from the sampled batch)."""
+    from jumpjax.agents import replay
+
+    cfg = make_config("tiny")
+    hp = trainer.make_hparams(cfg)
+    agent = td3.init(jax.random.PRNGKey(0), cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM)
+    rng = np.random.default_rng(0)
+    example = trainer._example_transition(cfg)
+    buffer = replay.insert(replay.init_buffer(64, example), {
+        k: jnp.asarray(rng.normal(size=(64,) + v.shape), jnp.float32) for k, v in example.items()})
+    key = jax.random.PRNGKey(1)
+    step = jax.jit(lambda a: trainer.gradient_step(a, buffer, key, cfg, hp))
+    clean, losses = step(agent)
+    nan = lambda tree: jax.tree.map(lambda p: p * np.nan, tree)
+    poisoned, poisoned_losses = step(agent.replace(target_actor_params=nan(agent.target_actor_params),
+                                                   target_critic_params=nan(agent.target_critic_params)))
+    for a, b in zip(jax.tree.leaves(clean.critic_params), jax.tree.leaves(poisoned.critic_params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the loss is the MSE to the sampled rewards themselves (done is random here, and ignored)
+    batch = replay.sample(buffer, jax.random.split(key)[0], cfg.td3.batch_size)
+    q = td3.critic_values(agent.critic_params, batch["obs"], batch["action"], cfg.td3)[0]
+    np.testing.assert_allclose(losses["critic_loss"], np.mean((np.asarray(q) - np.asarray(batch["reward"])) ** 2),
+                               rtol=1e-5)
+    assert poisoned_losses["critic_loss"] == losses["critic_loss"]
+
+
 def test_update_ratio_is_traced_per_agent():
     """``train.updates_per_episode`` is a traced field: agents of one program may differ in it
     (floor((harvested - warm-up) * ratio), here 40 beyond the warm-up)."""

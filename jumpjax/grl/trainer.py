@@ -197,14 +197,7 @@ def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hp
     slots = slots._replace(index=jnp.where(take, pool.EMPTY, slots.index))
     n_updates = updates_due(episodes, cfg, hp.train) - updates_due(state.episodes, cfg, hp.train)
 
-    def update(i, carry):
-        agent, _ = carry
-        sample_key, step_key = jax.random.split(jax.random.fold_in(update_key, i))
-        batch = replay.sample(buffer, sample_key, cfg.td3.batch_size)
-        demo = None if demos is None else demos.sample(
-            jax.random.fold_in(step_key, DEMO_STREAM), cfg.td3.batch_size, observe)  # the key stream of plain GRL is untouched
-        return td3.update(agent, batch, step_key, cfg.td3, hp.td3, demo, terminal=True)  # every jump ends its episode
-
+    update = lambda i, carry: gradient_step(carry[0], buffer, jax.random.fold_in(update_key, i), cfg, hp, demos)
     agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
     extra = {} if demos is None else dict(demo_gap=demo_gap(agent.actor_params, demos, cfg))
     rpe = metrics.rpe(records.c_end, jump_targets, c0)
@@ -219,6 +212,18 @@ def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hp
         useful_steps=sums["useful_steps"] + useful, computed_steps=sums["computed_steps"] + take.shape[0] * tc.pool_steps,
         iterations=sums["iterations"] + 1, losses=losses, **extra)
     return state.replace(agent=agent, buffer=buffer, episodes=episodes, slots=slots), sums
+
+
+def gradient_step(agent: td3.TD3State, buffer: replay.ReplayBuffer, key, cfg: RunConfig, hp: Hparams,
+                  demos: Demonstrations | None = None):
+    """One TD3 update on a batch sampled from ``buffer`` (and, with ``demos``, a behaviour-cloning
+    batch). Every GRL transition ends its episode (done = 1), so the update is ``terminal``: the
+    target is the scaled reward, and the target networks are not evaluated. Returns (agent, losses)."""
+    sample_key, step_key = jax.random.split(key)
+    batch = replay.sample(buffer, sample_key, cfg.td3.batch_size)
+    demo = None if demos is None else demos.sample(  # the key stream of plain GRL is untouched
+        jax.random.fold_in(step_key, DEMO_STREAM), cfg.td3.batch_size, Observation.of(cfg))
+    return td3.update(agent, batch, step_key, cfg.td3, hp.td3, demo, terminal=True)
 
 
 def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams, end, sums: dict,
