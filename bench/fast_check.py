@@ -2,9 +2,9 @@
 with the accurate settings, every one evaluated accurately (MJX float64, Newton 4/4) and in
 MuJoCo C.
 
-Reads study run directories (``bench/sweep.py``'s: ``result.json`` for the grid in accurate MJX,
-``eval_random.json`` for ``random:500:<seed>``, ``eval_mujoco/summary.json`` for the grid in
-MuJoCo C), pools the agents of each side, and prints per target set and metric the mean ± sample
+Reads study run directories, one cell each (through ``bench/sweep.py``'s reader: ``result.json``
+for the grid in accurate MJX, ``eval_random.json`` for ``random:500:<seed>``; and
+``eval_mujoco/summary.json`` for the grid in MuJoCo C), pools the agents of each side, and prints per target set and metric the mean ± sample
 SD of each side and fast − accurate with its Welch 95 % interval. The issue's bar: within 1 point
 of mean RPE and within 2 % of the accurate side's feasible count. "inside" means the whole
 interval lies within the bar (equivalence shown); "point" means only the difference does;
@@ -17,37 +17,48 @@ interval lies within the bar (equivalence shown); "point" means only the differe
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
 
 from scipy import stats
 
-SOURCES = {  # target set -> (file under the run dir, how to reach its per-agent summaries)
-    "grid, accurate MJX": "result.json",
-    "random (accurate MJX)": "eval_random.json",
-    "grid, MuJoCo C": os.path.join("eval_mujoco", "summary.json"),
-}
-METRICS = (("front_mean_rpe", "front RPE %"), ("back_mean_rpe", "back RPE %"), ("n_feasible", "≤ 10 %"))
+import sweep  # bench/sweep.py: the study's reader of run directories
+
+# target set -> the prefix of bench/sweep.py's row for it (None: eval.py's MuJoCo C summary)
+SOURCES = {"grid, accurate MJX": "grid", "random (accurate MJX)": "random", "grid, MuJoCo C": None}
+METRICS = tuple(zip(sweep.METRICS, ("front RPE %", "back RPE %", "≤ 10 %")))
 
 
-def per_agent(run_dir: str, source: str) -> dict[str, list[float]] | None:
-    """metric -> one value per agent of ``run_dir`` from ``source`` (None where the file is absent)."""
-    path = os.path.join(run_dir, SOURCES[source])
-    if not os.path.exists(path):
+def cell_of(run_dir: str) -> dict:
+    """``bench/sweep.py``'s row of the one study cell in ``run_dir`` (its agents, grid and random
+    figures); a program of several cells is refused, since its agents are not one side."""
+    rows = sweep.collect(run_dir)
+    if len(rows) != 1:
+        raise ValueError(f"{run_dir} holds {len(rows)} cells ({', '.join(r['cell'] for r in rows)}); "
+                         "give one run directory per cell")
+    return rows[0]
+
+
+def per_agent(row: dict, source: str) -> dict[str, list[float]] | None:
+    """metric -> one value per agent of the cell ``row`` on ``source`` (None where it was not evaluated)."""
+    prefix = SOURCES[source]
+    if prefix is not None:
+        if f"{prefix}_{sweep.METRICS[0]}_values" not in row:
+            return None
+        return {m: [float(v) for v in row[f"{prefix}_{m}_values"]] for m, _ in METRICS}
+    data = sweep._read_json(os.path.join(row["run_dir"], "eval_mujoco", "summary.json"))
+    if data is None:
         return None
-    with open(path) as f:
-        data = json.load(f)
-    if "evaluations" in data:  # eval.py's summary: one entry per (step, agent); the last step's
-        last = max(e["step"] for e in data["evaluations"])
-        rows = sorted((e for e in data["evaluations"] if e["step"] == last), key=lambda e: e["agent"])
-        return {m: [float(e["summary"][m]) for e in rows] for m, _ in METRICS}
-    return {m: [float(v) for v in data["eval"][m]] for m, _ in METRICS}
+    last = max(e["step"] for e in data["evaluations"])  # eval.py's summary: one entry per (step, agent)
+    by_agent = {e["agent"]: e["summary"] for e in data["evaluations"] if e["step"] == last}
+    if any(i not in by_agent for i in row["agents"]):
+        return None
+    return {m: [float(by_agent[i][m]) for i in row["agents"]] for m, _ in METRICS}
 
 
-def pooled(run_dirs: list[str], source: str) -> dict[str, list[float]] | None:
-    parts = [per_agent(d, source) for d in run_dirs]
+def pooled(cells: list[dict], source: str) -> dict[str, list[float]] | None:
+    parts = [per_agent(c, source) for c in cells]
     if any(p is None for p in parts):
         return None
     return {m: [v for p in parts for v in p[m]] for m, _ in METRICS}
@@ -61,6 +72,8 @@ def welch(a: list[float], b: list[float]) -> tuple[float, float, float]:
 
 
 def table(fast: list[str], accurate: list[str]) -> str:
+    """The Markdown table for the run directories of each side (one cell each)."""
+    fast, accurate = [cell_of(d) for d in fast], [cell_of(d) for d in accurate]
     lines = ["| target set | metric | trained fast | trained accurate | fast − accurate [95 % CI] | bar | verdict |",
              "|---|---|---|---|---|---|---|"]
     for source in SOURCES:
@@ -88,7 +101,10 @@ def main(argv=None) -> int:
     for d in args.fast + args.accurate:
         if not os.path.exists(os.path.join(d, "result.json")):
             parser.error(f"{d} is not a finished run directory (no result.json)")
-    print(table(args.fast, args.accurate))
+    try:
+        print(table(args.fast, args.accurate))
+    except (ValueError, FileNotFoundError) as err:
+        parser.error(str(err))
     return 0
 
 

@@ -365,7 +365,7 @@ def collect(study: str) -> list[dict]:
         if result is None or not result.get("eval"):
             status = status if status != "done" else "incomplete"
         for name, agents in _cells_of(run, spec):
-            row = dict(cell=name, run_dir=path, status=status, seeds=len(agents), config=fingerprint,
+            row = dict(cell=name, run_dir=path, status=status, seeds=len(agents), agents=list(agents), config=fingerprint,
                        agent_seeds=[run.agents[i].seed for i in agents],
                        episodes=result["episodes"] if result else None, eval_targets=run.cfg.train.eval_targets,
                        compile_s=result["compile_s"] if result else None, train_s=result["train_s"] if result else None,

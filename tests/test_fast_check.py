@@ -12,6 +12,8 @@ from scipy import stats
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "bench"))
 import fast_check  # noqa: E402
+from jumpjax.runs.run_config import make_config  # noqa: E402
+from jumpjax.runs.run_dir import Agent, RunDir  # noqa: E402
 
 pytestmark = pytest.mark.cpu_seconds(3)  # scheduling only (conftest.py)
 
@@ -19,10 +21,13 @@ FAST = dict(front_mean_rpe=[9.0, 10.0, 11.0], back_mean_rpe=[10.0, 10.2, 10.4], 
 ACCURATE = dict(front_mean_rpe=[12.0, 14.0], back_mean_rpe=[10.1, 10.3], n_feasible=[470, 490])
 
 
-def make_run(path, values, mujoco=True):
-    os.makedirs(path)
+def make_run(path, values, mujoco=True, overrides=None):
+    """A finished run dir of one cell: config.json with one agent per value (``overrides``: the
+    agents' sweep values, default none), the evaluations of bench/sweep.py and eval.py."""
+    agents = [Agent(i, (overrides or {}).get(i, {})) for i in range(len(values["n_feasible"]))]
+    RunDir.create(str(path), make_config("tiny"), agents, {})
     with open(os.path.join(path, "result.json"), "w") as f:
-        json.dump(dict(episodes=100000, eval=values), f)
+        json.dump(dict(episodes=100000, compile_s=1.0, train_s=2.0, eval=values), f)
     with open(os.path.join(path, "eval_random.json"), "w") as f:
         json.dump(dict(targets="random:500:1", eval=values), f)
     if mujoco:  # eval.py's summary: the last step's entries count, in agent order
@@ -78,9 +83,17 @@ def test_count_outside_the_bar_is_flagged_and_missing_sources_are_listed(tmp_pat
 def test_agents_of_several_directories_are_pooled(tmp_path):
     halves = [make_run(tmp_path / f"f{i}", {k: v[i:i + 1] * 2 for k, v in FAST.items()}) for i in range(2)]
     accurate = make_run(tmp_path / "acc", ACCURATE)
-    pooled = fast_check.pooled(halves, "grid, MuJoCo C")
+    pooled = fast_check.pooled([fast_check.cell_of(h) for h in halves], "grid, MuJoCo C")
     assert pooled["front_mean_rpe"] == [9.0, 9.0, 10.0, 10.0] and pooled["n_feasible"] == [480, 480, 490, 490]
     assert "(n 4)" in fast_check.table(halves, [accurate])
+
+
+def test_a_program_of_several_cells_is_refused(tmp_path):
+    """Its agents are not one side: a sweep's run dir holds a cell per distinct sweep value."""
+    swept = make_run(tmp_path / "swept", FAST, overrides={2: {"td3.tau": 0.01}})
+    accurate = make_run(tmp_path / "acc", ACCURATE)
+    with pytest.raises(ValueError, match="holds 2 cells .* one run directory per cell"):
+        fast_check.table([swept], [accurate])
 
 
 def test_a_directory_without_result_json_is_refused(tmp_path):
