@@ -10,10 +10,13 @@
 
 from __future__ import annotations
 
+import time
+
+STARTED = time.perf_counter()  # the process's own clock, from before the heavy imports
+
 import argparse
 import os
 import sys
-import time
 
 
 def parse_args(argv=None):
@@ -137,6 +140,7 @@ def main(argv=None):
         meta = experiment.demo_meta
         print(f"demonstrations: {experiment.demos.size} targets, cloned with td3.bc_weight; solving them cost "
               f"{meta.get('episodes', '?')} episodes and {meta.get('seconds', float('nan')):.0f} s")
+    setup_s = time.perf_counter() - STARTED
     result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
     evaluation = (f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
                   if result["eval_compiled_in_background"] else f"the evaluation's {result['eval_compile_s']:.1f} s of it")
@@ -147,7 +151,19 @@ def main(argv=None):
         for i in range(len(ev["front_mean_rpe"])):
             print(f"agent {i}: front RPE {ev['front_mean_rpe'][i]:.1f}%  back RPE {ev['back_mean_rpe'][i]:.1f}%  "
                   f"RPE<=10%: {ev['n_feasible'][i]:.0f} (eval targets: {experiment.cfg.train.eval_targets})")
+    print(time_line(time.perf_counter() - STARTED, setup_s, result))
     return 0
+
+
+def time_line(wall_s: float, setup_s: float, result: dict) -> str:
+    """Where the process's wall clock went: start-up (imports, the backend, the simulator's settle,
+    the run directory), compile, training (its evaluations apart), checkpoints, and the rest (the
+    initial state, closing the logs)."""
+    chunks = result["train_s"] - result["eval_s"]
+    rest = wall_s - setup_s - result["compile_s"] - result["train_s"] - result["checkpoint_s"]
+    return (f"wall {wall_s:.1f} s: start-up {setup_s:.1f} s, compile {result['compile_s']:.1f} s, training "
+            f"{chunks:.1f} s + evaluations {result['eval_s']:.1f} s, checkpoints {result['checkpoint_s']:.1f} s, "
+            f"other {rest:.1f} s")
 
 
 if __name__ == "__main__":

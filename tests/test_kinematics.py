@@ -108,3 +108,75 @@ def test_numeric_ik_leaving_early_changes_nothing(model, monkeypatch, unroll):
     far = np.array([0.0, 0.0, -0.5])
     assert kin.numeric_inverse_kinematics(np, geo, far, q0).clipped
     assert bool(solve[False](jnp.asarray(far)).clipped) and bool(solve[True](jnp.asarray(far)).clipped)
+
+
+@pytest.mark.parametrize("float64", [True, False])
+def test_ik_kernel_runs_the_xla_loop_s_arithmetic(model, float64):
+    """The numeric IK's Pallas kernel (``ik_kernel``, through the Pallas interpreter) gives the XLA
+    loop's angles and flags bit for bit on 300 points (a batch that is not a multiple of the
+    kernel's block): reachable ones, unreachable ones (all 200 steps, chaotic in round-off: the same
+    arithmetic must still give the same bits), and a non-finite one, which stays at its start."""
+    import jax
+    import jax.numpy as jnp
+    from jumpjax.robot import ik_kernel
+
+    geo = kin.LegGeometry.from_model(model)
+    rng = np.random.default_rng(5)
+    points = rng.uniform([-0.3, -0.3, -0.45], [0.3, 0.3, -0.05], (300, 3))
+    points[7] = np.nan
+    starts = np.tile(Q0[3:], (300, 1)) + rng.normal(0, 0.05, (300, 3))
+    with jax.enable_x64(float64):
+        dtype = jnp.float64 if float64 else jnp.float32
+        p, q_init = jnp.asarray(points, dtype), jnp.asarray(starts, dtype)
+        loop = jax.jit(jax.vmap(lambda a, b: kin.dls_solve(jnp, geo, a, b, 200, 1e-7, 1e-6)))(p, q_init)
+        kernel = jax.jit(lambda a, b: ik_kernel.solve_batch(geo, a, b, 200, 1e-7, 1e-6, interpret=True))(p, q_init)
+    assert kernel[0].dtype == loop[0].dtype == dtype and kernel[0].shape == (300, 3)
+    np.testing.assert_array_equal(np.asarray(kernel[0]), np.asarray(loop[0]))
+    np.testing.assert_array_equal(np.asarray(kernel[1]), np.asarray(loop[1]))
+    done = np.asarray(loop[1])
+    assert 0.2 < done.mean() < 0.9  # both kinds of solve are in the sample
+    np.testing.assert_array_equal(np.asarray(kernel[0])[7], np.asarray(q_init)[7])  # NaN target: never stepped
+
+
+def test_the_batched_numeric_ik_is_the_kernel_where_the_backend_asks(model, monkeypatch):
+    """Under ``vmap`` ``numeric_inverse_kinematics`` runs one Pallas call for the whole batch where
+    ``kinematics.ik_kernel_backend`` names a kernel (a single solve keeps the XLA loop), with the
+    same results as the XLA loop; $JUMPJAX_IK_KERNEL overrides the backend's choice and is checked."""
+    import jax
+    import jax.numpy as jnp
+
+    geo = kin.LegGeometry.from_model(model)
+    q0 = jnp.asarray(Q0[3:])
+    points = jnp.asarray(np.random.default_rng(6).uniform([-0.2, -0.2, -0.4], [0.2, 0.2, -0.1], (40, 3)))
+    solve = lambda p: kin.numeric_inverse_kinematics(jnp, geo, p, q0)
+    calls = lambda f, *a: str(jax.make_jaxpr(f)(*a)).count("pallas_call")
+
+    monkeypatch.setenv("JUMPJAX_IK_KERNEL", "interpret")
+    assert calls(jax.vmap(solve), points) == 1 and calls(solve, points[0]) == 0
+    kernel = jax.jit(jax.vmap(solve))(points)
+    monkeypatch.setenv("JUMPJAX_IK_KERNEL", "xla")
+    assert calls(jax.vmap(solve), points) == 0
+    loop = jax.jit(jax.vmap(solve))(points)
+    np.testing.assert_array_equal(np.asarray(kernel.q), np.asarray(loop.q))
+    np.testing.assert_array_equal(np.asarray(kernel.clipped), np.asarray(loop.clipped))
+    monkeypatch.setenv("JUMPJAX_IK_KERNEL", "cuda")
+    with pytest.raises(ValueError, match="JUMPJAX_IK_KERNEL must be one of"):
+        kin.ik_kernel_backend()
+    monkeypatch.delenv("JUMPJAX_IK_KERNEL")
+    assert kin.ik_kernel_backend() == kin.IK_KERNEL.get(jax.default_backend())  # None on the CPU: the XLA loop
+
+
+@pytest.mark.parametrize("float64", [True, False])
+def test_ik_kernel_lowers_to_one_triton_call_for_a_cuda_gpu(model, float64):
+    """The kernel's program lowers for a CUDA GPU on this CPU (Pallas' Triton lowering needs no
+    GPU): every primitive of ``dls_step`` has a Triton lowering, in both precisions."""
+    import jax
+    import jax.numpy as jnp
+    from jumpjax.robot import ik_kernel
+
+    geo = kin.LegGeometry.from_model(model)
+    with jax.enable_x64(float64):
+        p = jnp.zeros((1000, 3), jnp.float64 if float64 else jnp.float32)
+        solve = jax.jit(lambda a: ik_kernel.solve_batch(geo, a, a, 200, 1e-7, 1e-6, interpret=False))
+        text = solve.trace(p).lower(lowering_platforms=("cuda",)).as_text()
+    assert text.count("__gpu$xla.gpu.triton") == 1 and "numeric_ik" in text

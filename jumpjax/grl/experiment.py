@@ -223,6 +223,9 @@ class Experiment:
               loggers: list | None = None) -> dict:
         """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation.
 
+        ``train_s`` counts the chunks and their evaluations (``eval_s`` of it, with any wait for the
+        evaluation's background compile), not the checkpoints (``checkpoint_s``).
+
         Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line).
         """
         tc = self.cfg.train
@@ -237,7 +240,7 @@ class Experiment:
         loggers = [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start), bar] \
             if loggers is None else loggers
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
-        episodes, train_s, last_eval = start, 0.0, None
+        episodes, train_s, eval_s, save_s, last_eval = start, 0.0, 0.0, 0.0, None
         try:
             for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
@@ -251,21 +254,26 @@ class Experiment:
                                              f"(agents {np.nonzero(logs['nonfinite'])[0].tolist()})")
                 evals = None
                 if run_logs.due(episodes, boundary, tc.eval_every, milestones, end):
+                    t_eval = time.perf_counter()
                     evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams))
+                    eval_s += time.perf_counter() - t_eval
                 save = run_logs.due(episodes, boundary, tc.checkpoint_every, milestones, end)
                 episodes = boundary
                 train_s += time.perf_counter() - t
                 for log in loggers:
                     log(run_logs.LogRow(episodes, train_s, logs, evals))
                 if save:
+                    t_save = time.perf_counter()
                     self._save(state, episodes)
+                    save_s += time.perf_counter() - t_save
                 last_eval = evals if evals is not None else last_eval
         finally:
             for log in loggers:
                 log.close()
             bar.close()
         result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0,
-                      eval_compiled_in_background=evaluate.background, train_s=train_s,
+                      eval_compiled_in_background=evaluate.background, train_s=train_s, eval_s=eval_s,
+                      checkpoint_s=save_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:

@@ -184,23 +184,43 @@ def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, 
     (a fused ``fori_loop``, unrolled on a GPU: for batches, where some solve always runs to the end).
     """
 
-    def body(_, carry):
-        q, done = carry
-        foot, jac = _foot_and_jacobian_scalar(xp, geo, q)
-        e = [p[i] - foot[i] for i in range(3)]
-        grad = [sum(jac[i][j] * e[i] for i in range(3)) for j in range(3)]  # J^T e
-        done = done | (xp.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2) < tolerance)
-        jtj = [[sum(jac[k][i] * jac[k][j] for k in range(3)) + (damping if i == j else 0.0) for j in range(3)]
-               for i in range(3)]
-        step = _solve3_scalar(xp, jtj, grad)
-        finite = xp.isfinite(step[0]) & xp.isfinite(step[1]) & xp.isfinite(step[2])
-        keep = done | ~finite
-        return xp.stack([xp.where(keep, q[i], q[i] + step[i]) for i in range(3)]), keep
+    q_init = xp.asarray(q_init, dtype=p.dtype)
+    if xp is not np and not stop_early and ik_kernel_backend():
+        from jumpjax.robot import ik_kernel  # pallas is imported only where it runs
 
-    q, done = _fori_loop(xp, iterations, body, (xp.asarray(q_init, dtype=p.dtype), xp.zeros((), dtype=bool)), stop_early)
+        q, done = ik_kernel.solve(geo, p, q_init, iterations, damping, tolerance)
+    else:
+        q, done = dls_solve(xp, geo, p, q_init, iterations, damping, tolerance, stop_early)
     e = p - foot_position(xp, geo, q)
     converged = done | (xp.sqrt(xp.sum((foot_jacobian(xp, geo, q).T @ e) ** 2)) < tolerance)
     return IKResult(q, ~converged)
+
+
+def dls_solve(xp, geo: LegGeometry, p, q_init, iterations, damping, tolerance, stop_early=False):
+    """(q, done) after up to ``iterations`` ``dls_step``s from ``q_init``, as a numpy or XLA loop."""
+    def body(_, carry):
+        q, done = carry
+        q, done = dls_step(xp, geo, p, (q[0], q[1], q[2]), done, damping, tolerance)
+        return xp.stack(q), done
+
+    return _fori_loop(xp, iterations, body, (q_init, xp.zeros((), dtype=bool)), stop_early)
+
+
+def dls_step(xp, geo: LegGeometry, p, q, done, damping, tolerance):
+    """One step of the numeric IK on ``q = (haa, hfe, kfe)``, scalars or arrays of one shape:
+    ``done`` once ||J^T e|| < ``tolerance``; a done or non-finite step leaves q unchanged.
+    Returns (q, done or stuck). Written element-wise, so that the XLA loop and the GPU kernel
+    (``ik_kernel``) run the same arithmetic."""
+    foot, jac = _foot_and_jacobian_scalar(xp, geo, q)
+    e = [p[i] - foot[i] for i in range(3)]
+    grad = [sum(jac[i][j] * e[i] for i in range(3)) for j in range(3)]  # J^T e
+    done = done | (xp.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2) < tolerance)
+    jtj = [[sum(jac[k][i] * jac[k][j] for k in range(3)) + (damping if i == j else 0.0) for j in range(3)]
+           for i in range(3)]
+    step = _solve3_scalar(xp, jtj, grad)
+    finite = (xp.abs(step[0]) < np.inf) & (xp.abs(step[1]) < np.inf) & (xp.abs(step[2]) < np.inf)  # isfinite
+    keep = done | ~finite
+    return tuple(xp.where(keep, q[i], q[i] + step[i]) for i in range(3)), keep
 
 
 def _foot_and_jacobian_scalar(xp, geo: LegGeometry, q):
@@ -242,6 +262,25 @@ def _solve3_scalar(xp, a, b):
 # launches; on the CPU they save nothing at run time and lengthen the XLA compile of every program
 # with the numeric IK (BENCHMARKS.md "Start-up"), so the loop stays rolled there.
 IK_UNROLL = {"gpu": 20, "cuda": 20, "rocm": 20}
+# Backends whose batched numeric IK runs as one fused kernel (``ik_kernel``: every iteration of a
+# solve in registers) instead of an XLA loop of about one kernel per iteration; "interpret" runs
+# that kernel's program through the Pallas interpreter (any backend: how the CPU tests check it).
+# $JUMPJAX_IK_KERNEL (xla, triton or interpret) overrides it, e.g. to time one against the other.
+IK_KERNEL = {"gpu": "triton", "cuda": "triton"}
+IK_KERNEL_MODES = ("xla", "triton", "interpret")
+
+
+def ik_kernel_backend() -> str | None:
+    """How this process runs a batch of numeric IK solves: "triton", "interpret" or None (the XLA
+    loop). One device only: a Pallas call is not partitioned over a sharded batch."""
+    import os
+
+    import jax
+
+    mode = os.environ.get("JUMPJAX_IK_KERNEL") or IK_KERNEL.get(jax.default_backend(), "xla")
+    if mode not in IK_KERNEL_MODES:
+        raise ValueError(f"JUMPJAX_IK_KERNEL must be one of {IK_KERNEL_MODES}, got {mode!r}")
+    return None if mode == "xla" or jax.device_count() > 1 else mode
 
 
 def _fori_loop(xp, n, body, carry, stop_early=False):
