@@ -148,15 +148,17 @@ def test_the_batched_numeric_ik_is_the_kernel_where_the_backend_asks(model, monk
     geo = kin.LegGeometry.from_model(model)
     q0 = jnp.asarray(Q0[3:])
     points = jnp.asarray(np.random.default_rng(6).uniform([-0.2, -0.2, -0.4], [0.2, 0.2, -0.1], (40, 3)))
-    solve = lambda p: kin.numeric_inverse_kinematics(jnp, geo, p, q0)
+    active = jnp.asarray(np.arange(40) % 4 != 1)  # skipped solves too
+    solve = lambda p, a: kin.numeric_inverse_kinematics(jnp, geo, p, q0, active=a)
     calls = lambda f, *a: str(jax.make_jaxpr(f)(*a)).count("pallas_call")
 
     monkeypatch.setenv("JUMPJAX_IK_KERNEL", "interpret")
-    assert calls(jax.vmap(solve), points) == 1 and calls(solve, points[0]) == 0
-    kernel = jax.jit(jax.vmap(solve))(points)
+    assert calls(jax.vmap(solve), points, active) == 1 and calls(solve, points[0], active[0]) == 0
+    kernel = jax.jit(jax.vmap(solve))(points, active)
     monkeypatch.setenv("JUMPJAX_IK_KERNEL", "xla")
-    assert calls(jax.vmap(solve), points) == 0
-    loop = jax.jit(jax.vmap(solve))(points)
+    assert calls(jax.vmap(solve), points, active) == 0
+    loop = jax.jit(jax.vmap(solve))(points, active)
+    assert not np.asarray(kernel.clipped)[1::4].any() and np.asarray(kernel.clipped).any()
     np.testing.assert_array_equal(np.asarray(kernel.q), np.asarray(loop.q))
     np.testing.assert_array_equal(np.asarray(kernel.clipped), np.asarray(loop.clipped))
     monkeypatch.setenv("JUMPJAX_IK_KERNEL", "cuda")
@@ -180,3 +182,30 @@ def test_ik_kernel_lowers_to_one_triton_call_for_a_cuda_gpu(model, float64):
         solve = jax.jit(lambda a: ik_kernel.solve_batch(geo, a, a, 200, 1e-7, 1e-6, interpret=False))
         text = solve.trace(p).lower(lowering_platforms=("cuda",)).as_text()
     assert text.count("__gpu$xla.gpu.triton") == 1 and "numeric_ik" in text
+
+
+def test_batched_leaving_loop_and_skipped_solves(model):
+    """Under ``vmap`` the leaving loop (``stop_early``: the CPU engine's, until every solve of the
+    batch is done) gives the fixed count's angles and flags bit for bit; a solve that is not
+    ``active`` (a jump out of its thrust) stays at q_init unflagged, and the others are unchanged
+    by it."""
+    import jax
+    import jax.numpy as jnp
+
+    geo = kin.LegGeometry.from_model(model)
+    q0 = jnp.asarray(Q0[3:])
+    points = jnp.asarray(np.random.default_rng(8).uniform([-0.3, -0.3, -0.45], [0.3, 0.3, -0.05], (64, 3)))
+    active = jnp.asarray(np.arange(64) % 3 != 0)
+    solve = lambda early: jax.jit(jax.vmap(lambda p, a: kin.numeric_inverse_kinematics(jnp, geo, p, q0, stop_early=early, active=a)))
+    fixed, leaving = solve(False)(points, jnp.ones(64, bool)), solve(True)(points, jnp.ones(64, bool))
+    np.testing.assert_array_equal(np.asarray(fixed.q), np.asarray(leaving.q))
+    np.testing.assert_array_equal(np.asarray(fixed.clipped), np.asarray(leaving.clipped))
+    assert 0 < np.asarray(fixed.clipped).sum() < 64  # some solves run all 200 steps
+    for early in (False, True):
+        masked = solve(early)(points, active)
+        on = np.asarray(active)
+        np.testing.assert_array_equal(np.asarray(masked.q)[on], np.asarray(fixed.q)[on])
+        np.testing.assert_array_equal(np.asarray(masked.clipped)[on], np.asarray(fixed.clipped)[on])
+        np.testing.assert_array_equal(np.asarray(masked.q)[~on], np.tile(Q0[3:], (int((~on).sum()), 1)))
+        assert not np.asarray(masked.clipped)[~on].any()
+    assert kin.batched_ik_leaves_early() is (jax.default_backend() == "cpu")

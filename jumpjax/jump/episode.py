@@ -30,8 +30,9 @@ class Robot(NamedTuple):
     joint_range: np.ndarray  # (3, 2) URDF position limits of the leg joints
     platform_half_height: float
     cfg: SimConfig
-    # the numeric IK leaves its loop once converged: for an engine that steps one jump at a time
-    # (the result is the same; batched engines run the full count, which fuses better)
+    # the numeric IK leaves its loop once converged (the result is the same): for an engine that
+    # steps one jump at a time, and for a batch on the CPU (once every solve of the batch is done);
+    # a batch on a GPU runs the fused kernel or the full count, which fuse better
     ik_stop_early: bool = False
 
 
@@ -122,7 +123,7 @@ def start(xp, robot: Robot, action, target, qpos, qvel):
     return plan, target, ep
 
 
-def _solve_ik(xp, robot: Robot, p):
+def _solve_ik(xp, robot: Robot, p, active=True):
     """The configured IK. The numeric one is flagged (``clipped``) wherever it does not end on the
     closed-form knee-backward solution: unconverged, or converged after wandering onto another
     branch. There the 200 DLS steps are chaotic in round-off, so such jumps are not reproducible
@@ -130,22 +131,24 @@ def _solve_ik(xp, robot: Robot, p):
     closed = kinematics.inverse_kinematics(xp, robot.geometry, p)
     if robot.cfg.ik == "numeric":
         ik = kinematics.numeric_inverse_kinematics(xp, robot.geometry, p, xp.asarray(robot.q0_leg, dtype=p.dtype),
-                                                   stop_early=robot.ik_stop_early)
+                                                   stop_early=robot.ik_stop_early, active=active)
         off_branch = xp.max(xp.abs(ik.q - closed.q)) > 1e-2  # another branch, not the 1e-6 stopping residual
-        return kinematics.IKResult(ik.q, ik.clipped | off_branch | closed.clipped)
+        return kinematics.IKResult(ik.q, (ik.clipped | off_branch | closed.clipped) & active)
     return closed
 
 
-def thrust_reference(xp, robot: Robot, plan, t):
-    """Joint references along the Bezier: IK of the CoM curve, velocities through the Jacobian."""
+def thrust_reference(xp, robot: Robot, plan, t, active=True):
+    """Joint references along the Bezier: IK of the CoM curve, velocities through the Jacobian.
+    ``active`` False (a jump not in its thrust, whose references are not used) skips the numeric
+    IK's solve: q_init, not flagged."""
     geo = robot.geometry
     c_ref, cd_ref = planner.bezier(xp, plan, t)
     # the foot stays at the world origin; the reference treats the CoM as the base origin
-    ik = _solve_ik(xp, robot, -c_ref)
+    ik = _solve_ik(xp, robot, -c_ref, active)
     if robot.cfg.ik_com_offset:
         for _ in range(3):  # fixed point: base = c - offset(q)
             offset, _ = kinematics.com_offset_and_jacobian(xp, geo, ik.q)
-            ik = _solve_ik(xp, robot, -c_ref + offset)
+            ik = _solve_ik(xp, robot, -c_ref + offset, active)
     jac = kinematics.foot_jacobian(xp, geo, ik.q)
     qd_des = kinematics.damped_pinv_apply(xp, jac, -cd_ref)
     return ik.q, qd_des, ik.clipped
@@ -183,7 +186,7 @@ def control(xp, robot: Robot, params: SimParams, plan, target, ep: EpisodeState,
     lifted = ep.lifted | liftoff_now
     thrust = active & ~lifted
 
-    q_ref, qd_ref, clipped = thrust_reference(xp, robot, plan, t)
+    q_ref, qd_ref, clipped = thrust_reference(xp, robot, plan, t, active=thrust)
     tau_ff_thrust = controller.gravity_feedforward(xp, geo, q, cfg.full_gravity_compensation)
     q0 = xp.asarray(robot.q0_leg, dtype=dtype)
     q_des = xp.where(thrust, q_ref, q0)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
+from jumpjax.robot import kinematics
 from jumpjax.jump import episode, perturbation as perturbation_mod
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import Monopod, load
@@ -97,7 +98,8 @@ class Simulator:
                 "before creating arrays (or set JAX_ENABLE_X64=1), or pass SimConfig(float64=False)")
         self.cfg = cfg
         self.monopod: Monopod = load(cfg)
-        self.robot = self.monopod.robot
+        # a batch on the CPU leaves the numeric IK's loop once each of its solves is done
+        self.robot = self.monopod.robot._replace(ik_stop_early=kinematics.batched_ik_leaves_early())
         with self._precision():
             self.model = self.monopod.mjx_model()
             self.data0 = mjx.put_data(self.monopod.model, self.monopod.initial_data)

@@ -36,30 +36,32 @@ def _offsets(geo) -> _Offsets:
     return _Offsets(*(tuple(float(x) for x in getattr(geo, f)) for f in _Offsets._fields))
 
 
-def solve(geo, p, q_init, iterations: int, damping: float, tolerance: float):
-    """(q, done) of the numeric IK of ``p`` from ``q_init``, as ``kinematics.dls_solve``; under
-    ``vmap`` every solve of the batch runs in one kernel (``kinematics.ik_kernel_backend``)."""
-    return _solver(_offsets(geo), int(iterations), float(damping), float(tolerance))(p, q_init)
+def solve(geo, p, q_init, done, iterations: int, damping: float, tolerance: float):
+    """(q, done) of the numeric IK of ``p`` from ``q_init`` (skipped if ``done``), as
+    ``kinematics.dls_solve``; under ``vmap`` every solve of the batch runs in one kernel."""
+    return _solver(_offsets(geo), int(iterations), float(damping), float(tolerance))(p, q_init, done)
 
 
 @functools.lru_cache(maxsize=None)
 def _solver(geo: _Offsets, iterations: int, damping: float, tolerance: float):
     @jax.custom_batching.custom_vmap
-    def one(p, q_init):
-        return kinematics.dls_solve(jnp, geo, p, q_init, iterations, damping, tolerance)
+    def one(p, q_init, done):
+        return kinematics.dls_solve(jnp, geo, p, q_init, iterations, damping, tolerance, done=done)
 
     @one.def_vmap
-    def batch(axis_size, in_batched, p, q_init):
-        p, q_init = (x if b else jnp.broadcast_to(x, (axis_size,) + x.shape) for x, b in zip((p, q_init), in_batched))
-        return solve_batch(geo, p, q_init, iterations, damping, tolerance), (True, True)
+    def batch(axis_size, in_batched, p, q_init, done):
+        p, q_init, done = (x if b else jnp.broadcast_to(x, (axis_size,) + x.shape)
+                           for x, b in zip((p, q_init, done), in_batched))
+        return solve_batch(geo, p, q_init, iterations, damping, tolerance, done=done), (True, True)
 
     return one
 
 
-def solve_batch(geo, p, q_init, iterations: int, damping: float, tolerance: float, interpret: bool | None = None):
-    """(q, done) of N solves (``p`` and ``q_init`` of shape (N, 3)) in one Pallas kernel.
-    ``interpret`` (default: whether the backend asks for it) runs the kernel's program through the
-    Pallas interpreter instead of Triton."""
+def solve_batch(geo, p, q_init, iterations: int, damping: float, tolerance: float, interpret: bool | None = None,
+                done=None):
+    """(q, done) of N solves (``p`` and ``q_init`` of shape (N, 3); ``done`` (N,) skips solves) in
+    one Pallas kernel. ``interpret`` (default: whether the backend asks for it) runs the kernel's
+    program through the Pallas interpreter instead of Triton."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pltriton
 
@@ -70,22 +72,24 @@ def solve_batch(geo, p, q_init, iterations: int, damping: float, tolerance: floa
     padded = -(-n // BLOCK) * BLOCK
     # one column per coordinate (Triton's blocks are powers of two); the padding's solves are dropped
     columns = [jnp.pad(x[:, i].astype(dtype), (0, padded - n), constant_values=1.0) for x in (p, q_init) for i in range(3)]
+    skip = jnp.zeros(n, bool) if done is None else jnp.asarray(done, bool)
+    columns.append(jnp.pad(jnp.where(skip, 1, 0).astype(jnp.int32), (0, padded - n)))  # Triton loads no bools
 
-    def kernel(p0, p1, p2, a0, a1, a2, q0_out, q1_out, q2_out, done_out):
+    def kernel(p0, p1, p2, a0, a1, a2, skip_in, q0_out, q1_out, q2_out, done_out):
         target = (p0[...], p1[...], p2[...])
 
         def body(_, carry):
             q, done = kinematics.dls_step(jnp, geo, target, carry[:3], carry[3], damping, tolerance)
             return (*q, done)
 
-        start = (a0[...], a1[...], a2[...], jnp.zeros(target[0].shape, dtype=bool))
+        start = (a0[...], a1[...], a2[...], skip_in[...] != 0)
         q0, q1, q2, done = jax.lax.fori_loop(0, iterations, body, start)
         q0_out[...], q1_out[...], q2_out[...] = q0, q1, q2
         done_out[...] = jnp.where(done, 1, 0).astype(jnp.int32)
 
     spec = pl.BlockSpec((BLOCK,), lambda i: (i,))
     out_shape = [jax.ShapeDtypeStruct((padded,), dtype)] * 3 + [jax.ShapeDtypeStruct((padded,), jnp.int32)]
-    q0, q1, q2, done = pl.pallas_call(kernel, out_shape=out_shape, grid=(padded // BLOCK,), in_specs=[spec] * 6,
+    q0, q1, q2, done = pl.pallas_call(kernel, out_shape=out_shape, grid=(padded // BLOCK,), in_specs=[spec] * 7,
                                       out_specs=[spec] * 4, interpret=interpret, name="numeric_ik",
                                       compiler_params=pltriton.CompilerParams(num_warps=NUM_WARPS))(*columns)
     return jnp.stack([q0, q1, q2], axis=-1)[:n], done[:n] != 0

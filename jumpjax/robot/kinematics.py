@@ -170,7 +170,7 @@ def inverse_kinematics(xp, geo: LegGeometry, p):
 
 
 def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, damping=1e-7, tolerance=1e-6,
-                               stop_early=False):
+                               stop_early=False, active=True):
     """The reference's numeric IK (locosim ``invKinFoot``): damped least squares from ``q_init``.
 
     Full steps dq = (J^T J + damping I)^-1 J^T e, e = p - foot(q), stopping once ||J^T e|| <
@@ -182,28 +182,33 @@ def numeric_inverse_kinematics(xp, geo: LegGeometry, p, q_init, iterations=200, 
     loop always leaves then; under jax ``stop_early`` leaves too (a ``while_loop``: for one solve
     at a time, as in the MuJoCo C engine's compiled controller), otherwise all ``iterations`` run
     (a fused ``fori_loop``, unrolled on a GPU: for batches, where some solve always runs to the end).
+    Under ``vmap`` with ``stop_early`` the loop runs until every solve of the batch is done.
+    ``active`` False skips the solve (it starts done): q is ``q_init``, not flagged. A batched
+    episode passes its thrust flag, so that jumps in flight cost a leaving loop nothing.
     """
 
     q_init = xp.asarray(q_init, dtype=p.dtype)
+    skipped = ~xp.asarray(active, dtype=bool)
     if xp is not np and not stop_early and ik_kernel_backend():
         from jumpjax.robot import ik_kernel  # pallas is imported only where it runs
 
-        q, done = ik_kernel.solve(geo, p, q_init, iterations, damping, tolerance)
+        q, done = ik_kernel.solve(geo, p, q_init, skipped, iterations, damping, tolerance)
     else:
-        q, done = dls_solve(xp, geo, p, q_init, iterations, damping, tolerance, stop_early)
+        q, done = dls_solve(xp, geo, p, q_init, iterations, damping, tolerance, stop_early, skipped)
     e = p - foot_position(xp, geo, q)
     converged = done | (xp.sqrt(xp.sum((foot_jacobian(xp, geo, q).T @ e) ** 2)) < tolerance)
     return IKResult(q, ~converged)
 
 
-def dls_solve(xp, geo: LegGeometry, p, q_init, iterations, damping, tolerance, stop_early=False):
-    """(q, done) after up to ``iterations`` ``dls_step``s from ``q_init``, as a numpy or XLA loop."""
+def dls_solve(xp, geo: LegGeometry, p, q_init, iterations, damping, tolerance, stop_early=False, done=False):
+    """(q, done) after up to ``iterations`` ``dls_step``s from ``q_init`` (a solve that starts
+    ``done`` stays there), as a numpy or XLA loop."""
     def body(_, carry):
         q, done = carry
         q, done = dls_step(xp, geo, p, (q[0], q[1], q[2]), done, damping, tolerance)
         return xp.stack(q), done
 
-    return _fori_loop(xp, iterations, body, (q_init, xp.zeros((), dtype=bool)), stop_early)
+    return _fori_loop(xp, iterations, body, (q_init, xp.asarray(done, dtype=bool)), stop_early)
 
 
 def dls_step(xp, geo: LegGeometry, p, q, done, damping, tolerance):
@@ -268,6 +273,15 @@ IK_UNROLL = {"gpu": 20, "cuda": 20, "rocm": 20}
 # $JUMPJAX_IK_KERNEL (xla, triton or interpret) overrides it, e.g. to time one against the other.
 IK_KERNEL = {"gpu": "triton", "cuda": "triton"}
 IK_KERNEL_MODES = ("xla", "triton", "interpret")
+
+
+def batched_ik_leaves_early() -> bool:
+    """Whether a batched engine's numeric IK runs as a loop that leaves once every solve of the
+    batch is done (``stop_early``): on the CPU, where the loop's steps cost arithmetic, not
+    kernel launches, and no kernel is asked for. The angles are the same either way."""
+    import jax
+
+    return jax.default_backend() == "cpu" and ik_kernel_backend() is None
 
 
 def ik_kernel_backend() -> str | None:
