@@ -171,12 +171,22 @@ class Experiment:
             raise checkpoint.CheckpointError(f"checkpoint {step} holds episode counters {np.asarray(state.episodes)}")
         return self._place(state)
 
-    def _save(self, state, episodes: int):
+    def _save(self, state, episodes: int, writer: concurrent.futures.Executor | None = None):
+        """Checkpoints every agent at ``episodes``. The host copy is taken here; with ``writer``
+        the files are written by it (one at a time, in order) while training goes on, and the
+        returned future says when (and whether) they are on disk."""
         keep = set(self._milestone_steps())
-        host = jax.device_get(state)
-        for i in range(len(self.agents)):
-            agent_state = jax.tree.map(lambda x: x[i], host)
-            checkpoint.save(self.run.checkpoint_dir(i), episodes, agent_state, keep)
+        # a copy of its own: the next chunk donates the state's buffers, which a CPU view would share
+        host = jax.tree.map(np.array, jax.device_get(state))
+
+        def write():
+            for i in range(len(self.agents)):
+                agent_state = jax.tree.map(lambda x: x[i], host)
+                checkpoint.save(self.run.checkpoint_dir(i), episodes, agent_state, keep)
+
+        if writer is None:
+            return write()
+        return writer.submit(write)
 
     def _milestone_steps(self) -> list[int]:
         """The kept checkpoints: exactly the milestones (chunks end there), and the end."""
@@ -224,13 +234,16 @@ class Experiment:
         """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation.
 
         ``train_s`` counts the chunks and their evaluations (``eval_s`` of it, with any wait for the
-        evaluation's background compile), not the checkpoints (``checkpoint_s``).
+        evaluation's background compile), not the checkpoints (``checkpoint_s``: their host copies,
+        and the wait for the writer thread at the end). ``init_s`` is the initial (or restored) state.
 
         Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line).
         """
         tc = self.cfg.train
         start = self.latest_checkpoint() if resume else 0
-        state = self.restore(start) if resume else self.initial_state()
+        t = time.perf_counter()
+        state = jax.block_until_ready(self.restore(start) if resume else self.initial_state())
+        init_s = time.perf_counter() - t
         end = tc.episodes if stop_after is None else min(stop_after, tc.episodes)
         t = time.perf_counter()
         chunk, evaluate = self._programs(state)
@@ -241,6 +254,8 @@ class Experiment:
             if loggers is None else loggers
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
         episodes, train_s, eval_s, save_s, last_eval = start, 0.0, 0.0, 0.0, None
+        # checkpoints are written by a thread while the next chunks train (the GPU does not wait)
+        writer, written = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-checkpoint"), []
         try:
             for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
@@ -264,16 +279,21 @@ class Experiment:
                     log(run_logs.LogRow(episodes, train_s, logs, evals))
                 if save:
                     t_save = time.perf_counter()
-                    self._save(state, episodes)
+                    written.append(self._save(state, episodes, writer))
                     save_s += time.perf_counter() - t_save
                 last_eval = evals if evals is not None else last_eval
         finally:
+            t_save = time.perf_counter()
+            writer.shutdown(wait=True)  # every checkpoint on disk before train returns (or raises)
+            save_s += time.perf_counter() - t_save
             for log in loggers:
                 log.close()
             bar.close()
+        for future in written:
+            future.result()  # a failed write raises here
         result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0,
                       eval_compiled_in_background=evaluate.background, train_s=train_s, eval_s=eval_s,
-                      checkpoint_s=save_s,
+                      checkpoint_s=save_s, init_s=init_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:
