@@ -84,7 +84,7 @@ def jumps(repeats: int) -> dict:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sizes", default="5000,32768")
+    parser.add_argument("--sizes", default="5000")
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
