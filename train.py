@@ -158,12 +158,12 @@ def main(argv=None):
 def time_line(wall_s: float, setup_s: float, result: dict) -> str:
     """Where the process's wall clock went: start-up (imports, the backend, the simulator's settle,
     the run directory), the initial state, compile, training (its evaluations apart), checkpoints,
-    and the rest (the loggers, the printing)."""
+    the loggers, and the rest (the loggers' set-up and closing, the printing)."""
     chunks = result["train_s"] - result["eval_s"]
-    rest = wall_s - setup_s - result["init_s"] - result["compile_s"] - result["train_s"] - result["checkpoint_s"]
+    rest = wall_s - setup_s - sum(result[k] for k in ("init_s", "compile_s", "train_s", "checkpoint_s", "log_s"))
     return (f"wall {wall_s:.1f} s: start-up {setup_s:.1f} s, initial state {result['init_s']:.1f} s, compile "
             f"{result['compile_s']:.1f} s, training {chunks:.1f} s + evaluations {result['eval_s']:.1f} s, "
-            f"checkpoints {result['checkpoint_s']:.1f} s, other {rest:.1f} s")
+            f"checkpoints {result['checkpoint_s']:.1f} s, logs {result['log_s']:.1f} s, other {rest:.1f} s")
 
 
 if __name__ == "__main__":

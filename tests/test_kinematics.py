@@ -1,5 +1,7 @@
 """Closed-form kinematics against MuJoCo's own FK, CoM and Jacobians."""
 
+import os
+
 import mujoco
 import numpy as np
 import pytest
@@ -208,4 +210,38 @@ def test_batched_leaving_loop_and_skipped_solves(model):
         np.testing.assert_array_equal(np.asarray(masked.clipped)[on], np.asarray(fixed.clipped)[on])
         np.testing.assert_array_equal(np.asarray(masked.q)[~on], np.tile(Q0[3:], (int((~on).sum()), 1)))
         assert not np.asarray(masked.clipped)[~on].any()
-    assert kin.batched_ik_leaves_early() is (jax.default_backend() == "cpu")
+    if jax.default_backend() == "cpu":  # the CPU's engine leaves early only where it runs the XLA loop
+        assert not kin.batched_ik_leaves_early()  # "compact"
+        os.environ["JUMPJAX_IK_KERNEL"] = "xla"
+        try:
+            assert kin.batched_ik_leaves_early()
+        finally:
+            del os.environ["JUMPJAX_IK_KERNEL"]
+
+
+def test_compact_batches_take_the_loop_s_steps(model):
+    """The CPU's compacted batch (``ik_kernel.solve_compact``: 12 steps for all, then the solves
+    still running 16 at a time, in rounds) gives the XLA loop's angles and flags bit for bit on 300
+    points, two thirds of them unreachable (11 rounds), with skipped and NaN solves among them; and
+    with fewer steps than its first phase. Under ``vmap`` on the CPU it is what runs."""
+    import jax
+    import jax.numpy as jnp
+    from jumpjax.robot import ik_kernel
+
+    geo = kin.LegGeometry.from_model(model)
+    rng = np.random.default_rng(5)
+    points = rng.uniform([-0.3, -0.3, -0.45], [0.3, 0.3, -0.05], (300, 3))
+    points[7] = np.nan
+    p = jnp.asarray(points)
+    q_init = jnp.asarray(np.tile(Q0[3:], (300, 1)) + rng.normal(0, 0.05, (300, 3)))
+    skip = jnp.asarray(np.arange(300) % 7 == 3)
+    for steps in (200, 5):
+        loop = jax.jit(jax.vmap(lambda a, b, d: kin.dls_solve(jnp, geo, a, b, steps, 1e-7, 1e-6, done=d)))(p, q_init, skip)
+        compact = jax.jit(lambda a, b, d: ik_kernel.solve_compact(geo, a, b, steps, 1e-7, 1e-6, done=d))(p, q_init, skip)
+        np.testing.assert_array_equal(np.asarray(compact[0]), np.asarray(loop[0]))
+        np.testing.assert_array_equal(np.asarray(compact[1]), np.asarray(loop[1]))
+        if steps == 200:
+            assert (~np.asarray(loop[1])).sum() > 10 * ik_kernel.COMPACT_WIDTH  # 11 rounds or more ran
+    if jax.default_backend() == "cpu":
+        solve = lambda a: kin.numeric_inverse_kinematics(jnp, geo, a, jnp.asarray(Q0[3:]))
+        assert kin.ik_kernel_backend() == "compact" and "while" in str(jax.make_jaxpr(jax.vmap(solve))(p))

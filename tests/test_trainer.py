@@ -234,14 +234,15 @@ def test_run_directory_contents(full_run):
     assert result["episodes"] == 144 and result["compile_s"] > 0
     # 3 evaluations (every 48 episodes) and 3 checkpoints: timed apart, evaluations inside train_s
     assert 0 < result["eval_s"] < result["train_s"] and result["checkpoint_s"] > 0
+    assert result["init_s"] > 0 and result["log_s"] > 0
 
 
 def test_time_line_splits_the_wall_clock_into_its_phases():
-    result = dict(init_s=3.5, compile_s=8.0, train_s=60.0, eval_s=11.5, checkpoint_s=2.25)
+    result = dict(init_s=3.5, compile_s=8.0, train_s=60.0, eval_s=11.5, checkpoint_s=2.25, log_s=0.5)
     line = train_cli.time_line(91.0, 9.0, result)
-    # other = 91 - 9 - 3.5 - 8 - 60 - 2.25; training without its evaluations = 60 - 11.5
+    # other = 91 - 9 - 3.5 - 8 - 60 - 2.25 - 0.5; training without its evaluations = 60 - 11.5
     assert line == ("wall 91.0 s: start-up 9.0 s, initial state 3.5 s, compile 8.0 s, training 48.5 s + "
-                    "evaluations 11.5 s, checkpoints 2.2 s, other 8.2 s")
+                    "evaluations 11.5 s, checkpoints 2.2 s, logs 0.5 s, other 7.8 s")
 
 
 def test_resume_is_bit_identical(tmp_path, full_run):

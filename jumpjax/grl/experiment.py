@@ -235,7 +235,8 @@ class Experiment:
 
         ``train_s`` counts the chunks and their evaluations (``eval_s`` of it, with any wait for the
         evaluation's background compile), not the checkpoints (``checkpoint_s``: their host copies,
-        and the wait for the writer thread at the end). ``init_s`` is the initial (or restored) state.
+        and the wait for the writer thread at the end). ``init_s`` is the initial (or restored) state,
+        ``log_s`` the loggers' time (CSV, TensorBoard, the progress line).
 
         Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line).
         """
@@ -253,7 +254,7 @@ class Experiment:
         loggers = [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start), bar] \
             if loggers is None else loggers
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
-        episodes, train_s, eval_s, save_s, last_eval = start, 0.0, 0.0, 0.0, None
+        episodes, train_s, eval_s, save_s, log_s, last_eval = start, 0.0, 0.0, 0.0, 0.0, None
         # checkpoints are written by a thread while the next chunks train (the GPU does not wait)
         writer, written = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-checkpoint"), []
         try:
@@ -275,8 +276,10 @@ class Experiment:
                 save = run_logs.due(episodes, boundary, tc.checkpoint_every, milestones, end)
                 episodes = boundary
                 train_s += time.perf_counter() - t
+                t_log = time.perf_counter()
                 for log in loggers:
                     log(run_logs.LogRow(episodes, train_s, logs, evals))
+                log_s += time.perf_counter() - t_log
                 if save:
                     t_save = time.perf_counter()
                     written.append(self._save(state, episodes, writer))
@@ -293,7 +296,7 @@ class Experiment:
             future.result()  # a failed write raises here
         result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0,
                       eval_compiled_in_background=evaluate.background, train_s=train_s, eval_s=eval_s,
-                      checkpoint_s=save_s, init_s=init_s,
+                      checkpoint_s=save_s, init_s=init_s, log_s=log_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:

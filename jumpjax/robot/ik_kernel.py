@@ -52,7 +52,8 @@ def _solver(geo: _Offsets, iterations: int, damping: float, tolerance: float):
     def batch(axis_size, in_batched, p, q_init, done):
         p, q_init, done = (x if b else jnp.broadcast_to(x, (axis_size,) + x.shape)
                            for x, b in zip((p, q_init, done), in_batched))
-        return solve_batch(geo, p, q_init, iterations, damping, tolerance, done=done), (True, True)
+        run = solve_compact if kinematics.ik_kernel_backend() == "compact" else solve_batch
+        return run(geo, p, q_init, iterations, damping, tolerance, done=done), (True, True)
 
     return one
 
@@ -93,3 +94,38 @@ def solve_batch(geo, p, q_init, iterations: int, damping: float, tolerance: floa
                                       out_specs=[spec] * 4, interpret=interpret, name="numeric_ik",
                                       compiler_params=pltriton.CompilerParams(num_warps=NUM_WARPS))(*columns)
     return jnp.stack([q0, q1, q2], axis=-1)[:n], done[:n] != 0
+
+
+COMPACT_FIRST = 12  # steps every solve of a batch takes together (a solve from q0 that converges takes 3-6)
+COMPACT_WIDTH = 16  # solves that then continue together, as many rounds as there are left
+
+
+def solve_compact(geo, p, q_init, iterations: int, damping: float, tolerance: float, done=None,
+                  first: int = COMPACT_FIRST, width: int = COMPACT_WIDTH):
+    """(q, done) of N solves as ``kinematics.dls_solve`` gives them, for a CPU: every solve takes
+    its first ``first`` steps together (a loop that leaves once all are done); the solves still
+    running then continue ``width`` at a time, in rounds, each to its end. A vectorised loop costs
+    the batch's width at every step, and on the CPU that is arithmetic: a batch in which a few
+    solves run all 200 steps (unreachable points) would otherwise pay 200 steps for every solve.
+    Each solve takes the same steps in the same order as in one loop, so the angles are the same."""
+    geo = geo if isinstance(geo, _Offsets) else _offsets(geo)
+    n = p.shape[0]
+    done = jnp.zeros(n, bool) if done is None else jnp.asarray(done, bool)
+    loop = lambda steps: jax.vmap(lambda a, q, d: kinematics.dls_solve(jnp, geo, a, q, steps, damping, tolerance,
+                                                                       stop_early=True, done=d))
+    head = min(first, iterations)
+    q, done = loop(head)(p, q_init, done)
+    if head == iterations:
+        return q, done
+    tail = loop(iterations - head)
+
+    def one_round(carry):
+        q, done, left = carry
+        index = jnp.nonzero(left, size=width, fill_value=n)[0]  # n: a padding entry, dropped below
+        safe = jnp.minimum(index, n - 1)
+        q_round, done_round = tail(p[safe], q[safe], done[safe] | (index == n))
+        return (q.at[index].set(q_round, mode="drop"), done.at[index].set(done_round, mode="drop"),
+                left.at[index].set(False, mode="drop"))
+
+    q, done, _ = jax.lax.while_loop(lambda carry: jnp.any(carry[2]), one_round, (q, done, ~done))
+    return q, done

@@ -267,26 +267,27 @@ def _solve3_scalar(xp, a, b):
 # launches; on the CPU they save nothing at run time and lengthen the XLA compile of every program
 # with the numeric IK (BENCHMARKS.md "Start-up"), so the loop stays rolled there.
 IK_UNROLL = {"gpu": 20, "cuda": 20, "rocm": 20}
-# Backends whose batched numeric IK runs as one fused kernel (``ik_kernel``: every iteration of a
-# solve in registers) instead of an XLA loop of about one kernel per iteration; "interpret" runs
-# that kernel's program through the Pallas interpreter (any backend: how the CPU tests check it).
-# $JUMPJAX_IK_KERNEL (xla, triton or interpret) overrides it, e.g. to time one against the other.
-IK_KERNEL = {"gpu": "triton", "cuda": "triton"}
-IK_KERNEL_MODES = ("xla", "triton", "interpret")
+# How a backend runs a batch of numeric IK solves (``ik_kernel``), instead of one vectorised XLA
+# loop over the batch ("xla"): "triton", one fused GPU kernel (every step of a solve in registers);
+# "interpret", that kernel's program through the Pallas interpreter (how the CPU tests check it);
+# "compact", the CPU's: a short loop for all, then the few solves still running, 16 at a time.
+# $JUMPJAX_IK_KERNEL overrides it, e.g. to time one against another.
+IK_KERNEL = {"gpu": "triton", "cuda": "triton", "cpu": "compact"}
+IK_KERNEL_MODES = ("xla", "triton", "interpret", "compact")
 
 
 def batched_ik_leaves_early() -> bool:
     """Whether a batched engine's numeric IK runs as a loop that leaves once every solve of the
     batch is done (``stop_early``): on the CPU, where the loop's steps cost arithmetic, not
-    kernel launches, and no kernel is asked for. The angles are the same either way."""
+    kernel launches, and only where it runs the XLA loop. The angles are the same either way."""
     import jax
 
     return jax.default_backend() == "cpu" and ik_kernel_backend() is None
 
 
 def ik_kernel_backend() -> str | None:
-    """How this process runs a batch of numeric IK solves: "triton", "interpret" or None (the XLA
-    loop). One device only: a Pallas call is not partitioned over a sharded batch."""
+    """How this process runs a batch of numeric IK solves: "triton", "interpret", "compact" or None
+    (the XLA loop). One device only: a Pallas call is not partitioned over a sharded batch."""
     import os
 
     import jax
