@@ -1,13 +1,16 @@
-"""The reference's numeric IK for a batch of solves as one fused GPU kernel (Pallas).
+"""The reference's numeric IK for a batch of solves, scheduled for the device at hand.
 
 Why: batched, the XLA loop of the numeric IK runs about one small kernel per damped-least-squares
-iteration, 200 of them in every 1 ms physics step, and on an H100 that was half of a training
-pool step (BENCHMARKS.md "Where a single-seed `best` run's time goes"). This kernel keeps each
-solve's three angles in registers through all its iterations. Its arithmetic is
-``kinematics.dls_step``, the XLA loop's own; only the scheduling differs.
+step, 200 of them in every 1 ms physics step, and on an H100 that was half of a training pool step
+(BENCHMARKS.md "Where a single-seed `best` run's time goes"). On a GPU, ``solve_batch`` is one
+Pallas (Triton) kernel that keeps each solve's three angles in registers through all its steps.
+On a CPU, where a vectorised loop costs the batch's width at every step, ``solve_compact`` runs
+the few solves that need many steps apart from the rest. Both run ``kinematics.dls_step``, the
+XLA loop's own arithmetic, so the angles are the same bit for bit; only the scheduling differs.
 
-``solve`` is one solve (the XLA loop) whose ``vmap`` is the kernel over the whole batch
-(``jax.custom_batching.custom_vmap``), so that the episode code stays written for one jump.
+``solve`` is one solve (the XLA loop) whose ``vmap`` is the batch schedule of
+``kinematics.ik_kernel_backend`` (``jax.custom_batching.custom_vmap``), so that the episode code
+stays written for one jump.
 """
 
 from __future__ import annotations
@@ -38,7 +41,8 @@ def _offsets(geo) -> _Offsets:
 
 def solve(geo, p, q_init, done, iterations: int, damping: float, tolerance: float):
     """(q, done) of the numeric IK of ``p`` from ``q_init`` (skipped if ``done``), as
-    ``kinematics.dls_solve``; under ``vmap`` every solve of the batch runs in one kernel."""
+    ``kinematics.dls_solve``; under ``vmap`` the batch runs as ``kinematics.ik_kernel_backend``
+    says (one kernel, or compacted)."""
     return _solver(_offsets(geo), int(iterations), float(damping), float(tolerance))(p, q_init, done)
 
 
