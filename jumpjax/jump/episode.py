@@ -31,8 +31,8 @@ class Robot(NamedTuple):
     platform_half_height: float
     cfg: SimConfig
     # the numeric IK leaves its loop once converged (the result is the same): for an engine that
-    # steps one jump at a time, and for a batch on the CPU (once every solve of the batch is done);
-    # a batch on a GPU runs the fused kernel or the full count, which fuse better
+    # steps one jump at a time, and for a batch on the CPU that runs the XLA loop (once every solve
+    # of the batch is done); otherwise a batch runs as kinematics.ik_kernel_backend says
     ik_stop_early: bool = False
 
 
