@@ -10,13 +10,10 @@
 
 from __future__ import annotations
 
-import time
-
-STARTED = time.perf_counter()  # the process's own clock, from before the heavy imports
-
 import argparse
 import os
 import sys
+import time
 
 
 def parse_args(argv=None):
@@ -79,6 +76,7 @@ def _saved_method(run_dir) -> str:
 
 
 def main(argv=None):
+    started = time.perf_counter()  # before the heavy imports, which main makes (and per call, in-process)
     args = parse_args(argv)
     from jumpjax.runs.xla_cache import quiet_native_noise
 
@@ -140,7 +138,7 @@ def main(argv=None):
         meta = experiment.demo_meta
         print(f"demonstrations: {experiment.demos.size} targets, cloned with td3.bc_weight; solving them cost "
               f"{meta.get('episodes', '?')} episodes and {meta.get('seconds', float('nan')):.0f} s")
-    setup_s = time.perf_counter() - STARTED
+    setup_s = time.perf_counter() - started
     result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
     evaluation = (f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
                   if result["eval_compiled_in_background"] else f"the evaluation's {result['eval_compile_s']:.1f} s of it")
@@ -151,7 +149,7 @@ def main(argv=None):
         for i in range(len(ev["front_mean_rpe"])):
             print(f"agent {i}: front RPE {ev['front_mean_rpe'][i]:.1f}%  back RPE {ev['back_mean_rpe'][i]:.1f}%  "
                   f"RPE<=10%: {ev['n_feasible'][i]:.0f} (eval targets: {experiment.cfg.train.eval_targets})")
-    print(time_line(time.perf_counter() - STARTED, setup_s, result))
+    print(time_line(time.perf_counter() - started, setup_s, result))
     return 0
 
 

@@ -62,7 +62,7 @@ def solves(sim: Simulator, n: int, repeats: int) -> dict:
 def jumps(repeats: int) -> dict:
     targets = np.asarray(test_grid())
     actions = np.random.default_rng(1).uniform(-1, 1, (len(targets), 5))
-    out = {}
+    out, caller = {}, os.environ.get("JUMPJAX_IK_KERNEL")
     for mode in ("xla", "kernel"):
         os.environ["JUMPJAX_IK_KERNEL"] = "xla" if mode == "xla" else ("triton" if jax.default_backend() == "gpu" else "interpret")
         sim = Simulator(SimConfig())  # accurate: float64, Newton 4/4, the numeric IK
@@ -72,7 +72,10 @@ def jumps(repeats: int) -> dict:
         first = time.perf_counter() - t
         out[mode] = dict(records=jax.tree.map(np.asarray, records), first_s=first,
                          run_s=best_time(rollout, targets, actions, repeats=repeats))
-    os.environ.pop("JUMPJAX_IK_KERNEL")
+    if caller is None:
+        os.environ.pop("JUMPJAX_IK_KERNEL")
+    else:
+        os.environ["JUMPJAX_IK_KERNEL"] = caller
     a, b = out["xla"]["records"], out["kernel"]["records"]
     dc = np.linalg.norm(a.c_end - b.c_end, axis=1)
     return dict(n=len(targets), max_dc_end=float(dc.max()), median_dc_end=float(np.median(dc)),

@@ -171,10 +171,10 @@ class Experiment:
             raise checkpoint.CheckpointError(f"checkpoint {step} holds episode counters {np.asarray(state.episodes)}")
         return self._place(state)
 
-    def _save(self, state, episodes: int, writer: concurrent.futures.Executor | None = None):
-        """Checkpoints every agent at ``episodes``. The host copy is taken here; with ``writer``
-        the files are written by it (one at a time, in order) while training goes on, and the
-        returned future says when (and whether) they are on disk."""
+    def _save(self, state, episodes: int, writer: concurrent.futures.Executor) -> concurrent.futures.Future:
+        """Checkpoints every agent at ``episodes``. The host copy is taken here; ``writer`` writes
+        the files (one at a time, in order) while training goes on, and the returned future says
+        when (and whether) they are on disk."""
         keep = set(self._milestone_steps())
         # a copy of its own: the next chunk donates the state's buffers, which a CPU view would share
         host = jax.tree.map(np.array, jax.device_get(state))
@@ -184,8 +184,6 @@ class Experiment:
                 agent_state = jax.tree.map(lambda x: x[i], host)
                 checkpoint.save(self.run.checkpoint_dir(i), episodes, agent_state, keep)
 
-        if writer is None:
-            return write()
         return writer.submit(write)
 
     def _milestone_steps(self) -> list[int]:

@@ -100,7 +100,7 @@ def solve_batch(geo, p, q_init, iterations: int, damping: float, tolerance: floa
     return jnp.stack([q0, q1, q2], axis=-1)[:n], done[:n] != 0
 
 
-COMPACT_FIRST = 12  # steps every solve of a batch takes together (a solve from q0 that converges takes 3-6)
+COMPACT_FIRST = 12  # steps every solve of a batch takes together (a solve from q0 that converges takes 3-8)
 COMPACT_WIDTH = 16  # solves that then continue together, as many rounds as there are left
 
 
