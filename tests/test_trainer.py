@@ -162,6 +162,20 @@ def test_cpu_presets_keep_125_slots_and_evaluate_the_grid_once_at_the_end(preset
     assert evals == [episodes] and rolling == saves and milestones == {episodes}
 
 
+@pytest.mark.parametrize("preset", ["paper", "fast", "best", "dr"])
+def test_gpu_presets_take_5000_slots_and_defer_their_evaluations_where_the_cpu_does_not(preset):
+    """The backend's defaults (run_config.BACKEND_DEFAULTS) fill what the GPU presets leave open:
+    B 5000, 5000-episode chunks and the milestone evaluations deferred to one rollout at the end;
+    the CPU keeps the preset's own values, and an override wins on either."""
+    gpu, cpu = make_config(preset, backend="gpu").train, make_config(preset, backend="cpu").train
+    assert (gpu.batch_jumps, gpu.chunk_episodes, gpu.eval_deferred) == (5000, 5000, True)
+    assert (cpu.batch_jumps, cpu.chunk_episodes, cpu.eval_deferred) == (1000, 1000, False)
+    assert not make_config(preset, ["train.eval_deferred=false"], backend="gpu").train.eval_deferred
+    assert not make_config("quick", backend="gpu").train.eval_deferred  # a CPU preset keeps its own
+    with pytest.raises(ValueError, match="eval_deferred"):
+        make_config(preset, ["train.eval_deferred=maybe"])
+
+
 def test_quick_preset_is_cpu_study_with_bests_learning_settings():
     """quick = cpu_study's simulator and pool with best's learning settings (LayerNorm, the noise
     decaying to 0.1 over quick's own learned episodes); cpu_study keeps the reference's."""
@@ -243,6 +257,29 @@ def test_time_line_splits_the_wall_clock_into_its_phases():
     # other = 91 - 9 - 3.5 - 8 - 60 - 2.25 - 0.5; training without its evaluations = 60 - 11.5
     assert line == ("wall 91.0 s: start-up 9.0 s, initial state 3.5 s, compile 8.0 s, training 48.5 s + "
                     "evaluations 11.5 s, checkpoints 2.2 s, logs 0.5 s, other 7.8 s")
+
+
+def test_deferred_evaluations_score_each_milestone_as_the_inline_ones(tmp_path, full_run):
+    """train.eval_deferred keeps a copy of the actors at each due evaluation and scores them all in
+    one rollout after the last chunk: the same training rows, and each row's evaluation equal to
+    the one run between chunks (full_run: at 48, 96 and 144 episodes)."""
+    experiment, result = _run(tmp_path, "deferred", overrides=["train.eval_deferred=true"])
+    assert experiment.evaluation_plan(0, 144) == [48, 96, 144] and result["eval_deferred"]
+    read = lambda e: list(csv.DictReader(open(os.path.join(e.run_dir, "agent_000", "metrics.csv"))))
+    inline, deferred = read(full_run[0]), read(experiment)
+    assert [r["episodes"] for r in deferred] == ["48", "96", "144"]
+    for a, b in zip(inline, deferred, strict=True):
+        assert set(a) == set(b)
+        for key in a:
+            if key.startswith("eval_"):
+                np.testing.assert_allclose(float(b[key]), float(a[key]), rtol=1e-9, err_msg=key)
+            elif key != "wall_s":
+                assert a[key] == b[key], key
+    assert len({r["eval_front_mean_rpe"] for r in deferred}) == 3  # three snapshots, not one thrice
+    np.testing.assert_allclose(result["eval"]["front_mean_rpe"], full_run[1]["eval"]["front_mean_rpe"], rtol=1e-9)
+    with pytest.raises(ValueError, match="no row"):  # a late evaluation needs the row it belongs to
+        logger = run_logs.CsvLogger(experiment.run, 0)
+        logger(run_logs.LogRow(48, 0.0, {}, {"n_feasible": np.array([1])}, late=True))
 
 
 def test_resume_is_bit_identical(tmp_path, full_run):

@@ -53,29 +53,51 @@ _PROGRAMS_KEPT = 4
 
 
 class _Compiling:
-    """A compiled program that may still be compiling: the first call waits for it."""
+    """A compiled program that may still be compiling: the first call waits for it.
 
-    def __init__(self, compile_fn, background: bool):
+    ``when`` is ``"now"`` (compiled here), ``"background"`` (in a thread, while the caller goes on)
+    or ``"lazy"`` (at the first call or ``compile_s``, so a program that is never called is never
+    compiled)."""
+
+    def __init__(self, compile_fn, when: str):
         def timed():
             t = time.perf_counter()
             program = compile_fn()
             return program, time.perf_counter() - t
-        self.background = background
-        if background:
+        self.background = when == "background"
+        self._timed, self._future = timed, None
+        if when == "background":
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-compile")
             self._future = pool.submit(timed)
             pool.shutdown(wait=False)
-        else:
+        elif when == "now":
+            self._start()
+
+    def _start(self):
+        if self._future is None:
             self._future = concurrent.futures.Future()
-            self._future.set_result(timed())
+            self._future.set_result(self._timed())
+        return self._future
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compile has started (``lazy`` ones start at their first use)."""
+        return self._future is not None
 
     @property
     def compile_s(self) -> float:
         """Seconds the compile took (waits for it)."""
-        return self._future.result()[1]
+        return self._start().result()[1]
 
     def __call__(self, *args):
-        return self._future.result()[0](*args)
+        return self._start().result()[0](*args)
+
+
+def _abstract(x):
+    """The shape of an input (a program compiles from shapes: the chunk donates the state's
+    buffers); a sharded input keeps its sharding."""
+    sharding = getattr(x, "sharding", None)
+    return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if isinstance(sharding, NamedSharding) else None)
 
 
 def _stack(trees):
@@ -198,6 +220,7 @@ class Experiment:
         def signature(tree):
             return tuple((x.shape, str(x.dtype), str(getattr(x, "sharding", None))) for x in jax.tree.leaves(tree))
         static = {k: v for k, v in to_dict(self.cfg).items() if k in ("train", "td3", "sim")}
+        static["train"] = {k: v for k, v in static["train"].items() if k != "eval_deferred"}  # when, not what
         return (json.dumps(static, sort_keys=True), np.asarray(self.eval_targets).tobytes(),
                 str(jax.tree.structure((state, self.hparams, self.demos))), signature((state, self.hparams, self.demos)),
                 bool(jax.config.jax_enable_x64), jax.default_backend())
@@ -208,23 +231,57 @@ class Experiment:
         The chunk is compiled first. On an accelerator the evaluation is then traced and compiled
         in a background thread while the first chunks train (awaited at the first evaluation); on
         the CPU, where the compile would take its cores from the training, it is compiled at once
-        (the README's quick run, 2 cores: 452 s in the background against 406 s at once)."""
+        (the README's quick run, 2 cores: 452 s in the background against 406 s at once). With
+        ``train.eval_deferred`` it is compiled only if it is called (``_deferred_program`` scores
+        the run)."""
         key = self._program_key(state)
         self._compiled_here = key not in _PROGRAMS
         if key in _PROGRAMS:
             _PROGRAMS.move_to_end(key)
             return _PROGRAMS[key]
         chunk = self._chunk.lower(state, self.hparams, np.int32(0), self.demos).compile()
-        # shapes only (the chunk donates the state's buffers); a sharded input keeps its sharding
-        def abstract(x):
-            sharding = getattr(x, "sharding", None)
-            return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if isinstance(sharding, NamedSharding) else None)
-        params = jax.tree.map(abstract, (state.agent.actor_params, self.hparams))
-        evaluate = _Compiling(lambda: self._eval.lower(*params).compile(), background=jax.default_backend() != "cpu")
+        params = jax.tree.map(_abstract, (state.agent.actor_params, self.hparams))
+        when = "lazy" if self.cfg.train.eval_deferred else "background" if jax.default_backend() != "cpu" else "now"
+        evaluate = _Compiling(lambda: self._eval.lower(*params).compile(), when)
         _PROGRAMS[key] = (chunk, evaluate)
         while len(_PROGRAMS) > _PROGRAMS_KEPT:
             _PROGRAMS.popitem(last=False)
         return chunk, evaluate
+
+    def _deferred_program(self, state, n: int) -> _Compiling:
+        """The evaluation of ``n`` snapshots of the agents' actors in one rollout (n x agents x
+        targets jumps), compiled once per process: on an accelerator in a background thread while
+        training runs, on the CPU (whose cores train meanwhile) after the last chunk.
+        It takes the snapshots as a tuple and returns each summary with leading axes (n, agents)."""
+        key = (self._program_key(state), "deferred", n)
+        self._deferred_compiled_here = key not in _PROGRAMS
+        if key not in _PROGRAMS:
+            cfg, targets = self.cfg, self.eval_targets
+
+            def evaluate(snapshots, hps):
+                params = jax.tree.map(lambda *xs: jnp.concatenate(xs), *snapshots)
+                tiled = jax.tree.map(lambda x: jnp.concatenate([x] * n), hps)
+                summary = trainer.evaluate(self.eval_sim, cfg, params, tiled, targets)["summary"]
+                return jax.tree.map(lambda x: x.reshape((n, -1) + x.shape[1:]), summary)
+
+            like = jax.tree.map(_abstract, (tuple([state.agent.actor_params] * n), self.hparams))
+            when = "background" if jax.default_backend() != "cpu" else "lazy"  # the CPU's cores train meanwhile
+            _PROGRAMS[key] = _Compiling(lambda: jax.jit(evaluate).lower(*like).compile(), when)
+            while len(_PROGRAMS) > _PROGRAMS_KEPT:
+                _PROGRAMS.popitem(last=False)
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key]
+
+    def evaluation_plan(self, start: int, end: int) -> list[int]:
+        """The chunk boundaries in (start, end] after which an evaluation is due: every
+        ``eval_every`` episodes, every kept milestone, and the end."""
+        tc, milestones = self.cfg.train, set(self._milestone_steps())
+        plan, previous = [], start
+        for boundary in (b for b in tc.boundaries(start) if b <= end):
+            if run_logs.due(previous, boundary, tc.eval_every, milestones, end):
+                plan.append(boundary)
+            previous = boundary
+        return plan
 
     # ---- the loop -----------------------------------------------------------------------
     def train(self, resume: bool = False, stop_after: int | None = None, progress: bool = True,
@@ -232,7 +289,7 @@ class Experiment:
         """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation.
 
         ``train_s`` counts the chunks and their evaluations (``eval_s`` of it, with any wait for the
-        evaluation's background compile), not the checkpoints (``checkpoint_s``: their host copies,
+        evaluation's background compile; with ``train.eval_deferred``, the one rollout at the end), not the checkpoints (``checkpoint_s``: their host copies,
         and the wait for the writer thread at the end). ``init_s`` is the initial (or restored) state,
         ``log_s`` the loggers' time (CSV, TensorBoard, the progress line).
 
@@ -248,6 +305,11 @@ class Experiment:
         chunk, evaluate = self._programs(state)
         compile_s = time.perf_counter() - t
         milestones = set(self._milestone_steps())
+        plan = self.evaluation_plan(start, end)
+        # deferred: each due evaluation keeps a copy of the actors, and one rollout scores them all
+        # after the last chunk (its program compiles in the background meanwhile)
+        deferred = self._deferred_program(state, len(plan)) if tc.eval_deferred and plan else None
+        snapshots = []
         bar = run_logs.ProgressLogger(end, start, progress)
         loggers = [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start), bar] \
             if loggers is None else loggers
@@ -267,7 +329,9 @@ class Experiment:
                     raise FloatingPointError(f"non-finite actions or states before episode {boundary} "
                                              f"(agents {np.nonzero(logs['nonfinite'])[0].tolist()})")
                 evals = None
-                if run_logs.due(episodes, boundary, tc.eval_every, milestones, end):
+                if boundary in plan and deferred is not None:
+                    snapshots.append(jax.tree.map(jnp.copy, state.agent.actor_params))  # the next chunk donates them
+                elif boundary in plan:
                     t_eval = time.perf_counter()
                     evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams))
                     eval_s += time.perf_counter() - t_eval
@@ -283,6 +347,17 @@ class Experiment:
                     written.append(self._save(state, episodes, writer))
                     save_s += time.perf_counter() - t_save
                 last_eval = evals if evals is not None else last_eval
+            if snapshots:
+                t_eval = time.perf_counter()
+                late = jax.device_get(deferred(tuple(snapshots), self.hparams))
+                eval_s += time.perf_counter() - t_eval
+                train_s += time.perf_counter() - t_eval
+                for m, boundary in enumerate(plan):
+                    last_eval = jax.tree.map(lambda x: x[m], late)
+                    t_log = time.perf_counter()
+                    for log in loggers:
+                        log(run_logs.LogRow(boundary, train_s, {}, last_eval, late=True))
+                    log_s += time.perf_counter() - t_log
         finally:
             t_save = time.perf_counter()
             writer.shutdown(wait=True)  # every checkpoint on disk before train returns (or raises)
@@ -292,8 +367,11 @@ class Experiment:
             bar.close()
         for future in written:
             future.result()  # a failed write raises here
-        result = dict(episodes=episodes, compile_s=compile_s, eval_compile_s=evaluate.compile_s if self._compiled_here else 0.0,
-                      eval_compiled_in_background=evaluate.background, train_s=train_s, eval_s=eval_s,
+        used = deferred if deferred is not None else evaluate
+        here = self._deferred_compiled_here if deferred is not None else self._compiled_here
+        result = dict(episodes=episodes, compile_s=compile_s, eval_deferred=deferred is not None,
+                      eval_compile_s=used.compile_s if here and used.compiled else 0.0,
+                      eval_compiled_in_background=used.background, train_s=train_s, eval_s=eval_s,
                       checkpoint_s=save_s, init_s=init_s, log_s=log_s,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))

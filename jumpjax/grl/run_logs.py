@@ -2,7 +2,9 @@
 
 ``Experiment.train`` builds one ``LogRow`` per chunk and hands it to its loggers; each logger
 decides what to do with it. The CSV's columns are the row's keys (a new log key is a new column),
-evaluation results arrive as ``eval_<summary key>``.
+evaluation results arrive as ``eval_<summary key>``. A *late* row carries only the evaluation of
+an earlier row (``train.eval_deferred``: the milestone evaluations run together after the last
+chunk); each logger adds it to the row it belongs to.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class LogRow:
     logs: dict  # name -> (n_agents,) means over the chunk (trainer.summarize_logs)
     evals: dict | None = None  # summary name -> (n_agents,), when an evaluation ran
     step_key: str = "episodes"  # the name of the x axis (``episodes``; E2E runs count ``env_steps``)
+    late: bool = False  # only ``evals``, for the earlier row at ``episodes`` (a deferred evaluation)
 
     def agent(self, i: int) -> dict:
         """The flat row of agent ``i``: the step (episodes), wall_s, the logs, then eval_<key>."""
@@ -62,7 +65,13 @@ class CsvLogger:
 
     def __call__(self, row: LogRow):
         for i, (path, rows) in enumerate(self._files):
-            rows.append(row.agent(i))
+            if row.late:
+                earlier = [r for r in rows if int(r[row.step_key]) == row.episodes]
+                if not earlier:
+                    raise ValueError(f"a late evaluation for {row.step_key} {row.episodes}, which has no row")
+                earlier[-1].update({k: v for k, v in row.agent(i).items() if k.startswith("eval_")})
+            else:
+                rows.append(row.agent(i))
             fields = list(dict.fromkeys(k for r in rows for k in r))
             with open(path, "w", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=fields, restval="")
@@ -85,7 +94,7 @@ class TensorBoardLogger:
     def __call__(self, row: LogRow):
         for i, writer in enumerate(self._writers):
             for k, v in row.agent(i).items():
-                if k != row.step_key and np.isfinite(v):
+                if k != row.step_key and np.isfinite(v) and (k.startswith("eval_") or not row.late):
                     writer.add_scalar(k if k.startswith("eval_") else f"train/{k}", v, row.episodes)
             writer.flush()
 
@@ -106,6 +115,12 @@ class ProgressLogger:
         self.bar.write(text)
 
     def __call__(self, row: LogRow):
+        if row.late:
+            ev = row.evals
+            self.write(f"evaluation at {row.episodes} {row.step_key}: front RPE {np.mean(ev['front_mean_rpe']):.1f}%  "
+                       f"back RPE {np.mean(ev['back_mean_rpe']):.1f}%  RPE<=10%: {np.mean(ev['n_feasible']):.0f}"
+                       + (" (mean over agents)" if np.size(ev["n_feasible"]) > 1 else ""))
+            return
         logs = row.logs
         self.bar.update(row.episodes - self._episodes)
         self._episodes = row.episodes

@@ -40,6 +40,7 @@ class TrainConfig:
     checkpoint_every: int = 10_000  # also a rolling 'latest' checkpoint for --resume
     normalize_obs: bool = False  # affine map of (c0, c_tg) onto roughly [-1, 1]
     eval_accurate: bool = True  # evaluate with sim.accurate() (needs 64-bit JAX), whatever trains
+    eval_deferred: bool = False  # the due evaluations run together after the last chunk (one rollout), not between chunks
     eval_targets: str = "grid"  # the 726-point test grid, 'random:N:SEED' or a CSV file of x, y, z
     seed: int = 0
     deterministic: bool = False  # XLA's deterministic GPU ops (jumpjax/runs/determinism.py; train.py --deterministic)
@@ -51,8 +52,9 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "random_episodes" else 1):
                 raise ValueError(f"train.{name} must be a positive int, got {value!r}")
-        if not isinstance(self.deterministic, bool):
-            raise ValueError(f"train.deterministic must be a bool, got {self.deterministic!r}")
+        for name in ("deterministic", "eval_deferred"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"train.{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.demonstrations, str):
             raise ValueError(f"train.demonstrations must be a file path or '', got {self.demonstrations!r}")
 
@@ -155,8 +157,10 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 # Jumps per batch where the preset leaves it open. A GPU runs 5000 jumps in about the time of
 # 1000 (the batch loop is latency-bound there), and on one H100 the paper preset reached better
-# RPE with 5000 (results/h100_paper_b5000) than with 1000 (results/h100_paper_b1000).
-BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000}}
+# RPE with 5000 (results/h100_paper_b5000) than with 1000 (results/h100_paper_b1000). A GPU also
+# defers the milestone evaluations: one accurate 726-jump rollout is latency-bound there, so five
+# of them together cost about what one costs.
+BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000, "train.eval_deferred": True}}
 
 _SECTIONS = {"train": ("train", "train_params"), "td3": ("td3", "td3_hparams"), "sim": ("sim", "sim_params")}
 
