@@ -520,19 +520,28 @@ def test_quick_preset_learns_over_the_random_policy_with_layernorm_and_its_sched
             saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 1000.0, 1.0)
 
 
-@pytest.mark.parametrize("background", [True, False])
-def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_and_errors(background):
+@pytest.mark.parametrize("when", ["now", "background", "lazy"])
+def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_and_errors(when):
     """The evaluation program of an accelerator run compiles in a thread (CPU runs compile it at
-    once); either way the first call returns the compiled program's result, and a compile error
-    surfaces there, not silently."""
+    once; a deferred run's per-chunk one only if called); either way the first call returns the
+    compiled program's result, and a compile error surfaces there, not silently."""
     from jumpjax.grl.experiment import _Compiling
 
     f = jax.jit(lambda x, y: jnp.sin(x) @ y)
     x, y = jnp.arange(6.0).reshape(2, 3), jnp.ones((3, 4))
     shapes = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in (x, y)]
-    program = _Compiling(lambda: f.lower(*shapes).compile(), background=background)
+    calls = []
+    program = _Compiling(lambda: calls.append(1) or f.lower(*shapes).compile(), when)
+    assert program.background is (when == "background")
+    if when == "lazy":
+        assert not program.compiled and not calls  # nothing compiled until it is used
     np.testing.assert_array_equal(np.asarray(program(x, y)), np.asarray(jnp.sin(x) @ y))
-    assert program.compile_s > 0
+    assert program.compile_s > 0 and program.compiled and calls == [1]  # compiled once
     bad = lambda: f.lower(jax.ShapeDtypeStruct((2, 3), jnp.float32), jax.ShapeDtypeStruct((4, 4), jnp.float32)).compile()
-    with pytest.raises(TypeError, match="dot_general"):
-        _Compiling(bad, background=background)(x, y)  # at the call in the background, at once otherwise
+    if when == "now":
+        with pytest.raises(TypeError, match="dot_general"):
+            _Compiling(bad, when)  # at once
+    else:
+        program = _Compiling(bad, when)
+        with pytest.raises(TypeError, match="dot_general"):
+            program(x, y)  # at the call

@@ -100,6 +100,10 @@ def _abstract(x):
     return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if isinstance(sharding, NamedSharding) else None)
 
 
+# a copy of a tree on its device, in one program (op by op, each leaf shape compiled its own)
+_device_copy = jax.jit(lambda tree: jax.tree.map(jnp.copy, tree))
+
+
 def _stack(trees):
     """Stacks the agents' trees on the host (jnp.stack would compile one program per leaf shape)."""
     return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
@@ -194,14 +198,15 @@ class Experiment:
         return self._place(state)
 
     def _save(self, state, episodes: int, writer: concurrent.futures.Executor) -> concurrent.futures.Future:
-        """Checkpoints every agent at ``episodes``. The host copy is taken here; ``writer`` writes
-        the files (one at a time, in order) while training goes on, and the returned future says
-        when (and whether) they are on disk."""
+        """Checkpoints every agent at ``episodes``. A copy of the state is taken here, on the device
+        (the next chunk donates the state's buffers), and ``writer`` brings it to the host and
+        writes the files (one at a time, in order) while training goes on: the device does not
+        wait for the host copy. The returned future says when (and whether) they are on disk."""
         keep = set(self._milestone_steps())
-        # a copy of its own: the next chunk donates the state's buffers, which a CPU view would share
-        host = jax.tree.map(np.array, jax.device_get(state))
+        copy = _device_copy(state)
 
         def write():
+            host = jax.device_get(copy)
             for i in range(len(self.agents)):
                 agent_state = jax.tree.map(lambda x: x[i], host)
                 checkpoint.save(self.run.checkpoint_dir(i), episodes, agent_state, keep)
@@ -291,7 +296,7 @@ class Experiment:
         ``train_s`` counts the chunks and their evaluations (``eval_s`` of it, with any wait for the
         evaluation's background compile; with ``train.eval_deferred``, the one rollout at the end), not the checkpoints (``checkpoint_s``: their host copies,
         and the wait for the writer thread at the end). ``init_s`` is the initial (or restored) state,
-        ``log_s`` the loggers' time (CSV, TensorBoard, the progress line).
+        ``log_s`` the loggers' time (CSV, TensorBoard, the progress line: their set-up, rows and closing).
 
         Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line).
         """
@@ -310,11 +315,13 @@ class Experiment:
         # after the last chunk (its program compiles in the background meanwhile)
         deferred = self._deferred_program(state, len(plan)) if tc.eval_deferred and plan else None
         snapshots = []
+        t_log = time.perf_counter()
         bar = run_logs.ProgressLogger(end, start, progress)
         loggers = [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start), bar] \
             if loggers is None else loggers
+        log_s = time.perf_counter() - t_log
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
-        episodes, train_s, eval_s, save_s, log_s, last_eval = start, 0.0, 0.0, 0.0, 0.0, None
+        episodes, train_s, eval_s, save_s, last_eval = start, 0.0, 0.0, 0.0, None
         # checkpoints are written by a thread while the next chunks train (the GPU does not wait)
         writer, written = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-checkpoint"), []
         try:
@@ -330,7 +337,7 @@ class Experiment:
                                              f"(agents {np.nonzero(logs['nonfinite'])[0].tolist()})")
                 evals = None
                 if boundary in plan and deferred is not None:
-                    snapshots.append(jax.tree.map(jnp.copy, state.agent.actor_params))  # the next chunk donates them
+                    snapshots.append(_device_copy(state.agent.actor_params))  # the next chunk donates them
                 elif boundary in plan:
                     t_eval = time.perf_counter()
                     evals = jax.device_get(evaluate(state.agent.actor_params, self.hparams))
@@ -362,9 +369,11 @@ class Experiment:
             t_save = time.perf_counter()
             writer.shutdown(wait=True)  # every checkpoint on disk before train returns (or raises)
             save_s += time.perf_counter() - t_save
+            t_log = time.perf_counter()
             for log in loggers:
                 log.close()
             bar.close()
+            log_s += time.perf_counter() - t_log
         for future in written:
             future.result()  # a failed write raises here
         used = deferred if deferred is not None else evaluate
