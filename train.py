@@ -140,8 +140,12 @@ def main(argv=None):
               f"{meta.get('episodes', '?')} episodes and {meta.get('seconds', float('nan')):.0f} s")
     setup_s = time.perf_counter() - started
     result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
-    evaluation = (f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
-                  if result["eval_compiled_in_background"] else f"the evaluation's {result['eval_compile_s']:.1f} s of it")
+    if result["eval_compiled_in_background"]:
+        evaluation = f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
+    elif result.get("eval_deferred"):
+        evaluation = f"+ {result['eval_compile_s']:.1f} s for the evaluation, after the last chunk"
+    else:
+        evaluation = f"the evaluation's {result['eval_compile_s']:.1f} s of it"
     print(f"compile {result['compile_s']:.1f} s ({evaluation}), training {result['train_s']:.1f} s "
           f"({result['episodes_per_s']:.0f} episodes/s), {result['episodes']} episodes")
     if result["eval"]:

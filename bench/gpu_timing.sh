@@ -8,6 +8,9 @@
 #               process from the shell, plus train.py's own compile / training split (result.json).
 #   throughput  bench/throughput.py's pool at steady state, $MODES (default fast,accurate) over $POOL
 #               (default 32768:10,8192:10), no MuJoCo C baseline.
+#   ik_ab       the pool in fast mode over $POOL (default 32768:10,5000:10) with the numeric IK as one
+#               Pallas kernel (JUMPJAX_IK_KERNEL=triton, the GPU default) and as the XLA loop (xla),
+#               one process each, in turn on the same machine
 #   seeds8      8 seeds in one program against 8 single runs one after another, all with
 #               $SEEDS8_EPISODES episodes (default 12000) and one warm cache (the singles share it
 #               from the first); wall clock of each process.
@@ -38,6 +41,12 @@ esac
 case ",$parts," in *,throughput,*)
   timed throughput python3 bench/throughput.py --modes "${MODES:-fast,accurate}" --pool "${POOL:-32768:10,8192:10}" --c-jumps 0 \
     --repeats 3 --out "$out/throughput.json" ;;
+esac
+case ",$parts," in *,ik_ab,*)
+  for k in triton xla; do
+    timed "throughput_$k" env JUMPJAX_IK_KERNEL=$k python3 bench/throughput.py --modes fast --pool "${POOL:-32768:10,5000:10}" \
+      --c-jumps 0 --repeats 3 --out "$out/throughput_$k.json"
+  done ;;
 esac
 case ",$parts," in *,seeds8,*)
   n=${SEEDS8_EPISODES:-12000}
