@@ -35,6 +35,12 @@ case ",$parts," in *,cold_warm,*)
   echo "| $preset, 1 seed, the preset's episodes | process wall | |" >> "$table"
   timed cold $train --run-dir /tmp/t_cold --cache-dir /tmp/xla-timing
   timed warm $train --run-dir /tmp/t_warm --cache-dir /tmp/xla-timing
+  if [ -n "${PROFILE:-}" ]; then  # a third run, warm, under cProfile: where the host's wall clock goes
+    timed profiled python3 -m cProfile -o "$out/profile.out" train.py --preset "$preset" --no-progress \
+      --run-dir /tmp/t_prof --cache-dir /tmp/xla-timing
+    python3 -c "import pstats, sys; pstats.Stats(sys.argv[1]).sort_stats('cumulative').print_stats(60)" \
+      "$out/profile.out" > "$out/profile_cumulative.txt" 2>&1
+  fi
   for r in cold warm; do cp "/tmp/t_$r/result.json" "$out/result_$r.json" 2>/dev/null
     cp "/tmp/t_$r/agent_000/metrics.csv" "$out/metrics_$r.csv" 2>/dev/null; done ;;
 esac
