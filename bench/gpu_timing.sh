@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Issue 8's wall-clock bars on one GPU machine, in one device call (run after the wheel install):
 #
-#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, throughput, seeds8 (default all)
+#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, throughput, ik_ab, seeds8 (default cold_warm,throughput,seeds8)
 #
 #   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
 #               XLA cache folder (cold), then again with the same folder (warm); wall clock of each
-#               process from the shell, plus train.py's own compile / training split (result.json).
+#               process from the shell, plus train.py's own compile / training split (result.json);
+#               PROFILE=1 adds a third, warm run under cProfile (profile_cumulative.txt).
 #   throughput  bench/throughput.py's pool at steady state, $MODES (default fast,accurate) over $POOL
 #               (default 32768:10,8192:10), no MuJoCo C baseline.
 #   ik_ab       the pool in fast mode over $POOL (default 32768:10,5000:10) with the numeric IK as one
