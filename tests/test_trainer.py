@@ -251,6 +251,22 @@ def test_run_directory_contents(full_run):
     assert result["init_s"] > 0 and result["log_s"] > 0
 
 
+def test_tensorboard_logger_does_not_import_torch_but_leaves_it_importable(tmp_path):
+    """tensorboardX imports torch when it can (10 s on the GPU image): the logger's import blocks
+    it, and torch stays importable afterwards. A fake torch on the path records any import."""
+    fake = tmp_path / "torch"
+    fake.mkdir()
+    (fake / "__init__.py").write_text(f"open({str(tmp_path / 'imported')!r}, 'a').write('x')\nTensor = object\n")
+    code = ("import sys; from jumpjax.grl import run_logs; W = run_logs.summary_writer_class(); "
+            "assert W.__name__ == 'SummaryWriter'; assert 'torch' not in sys.modules; "
+            "import os, torch; print(os.path.exists(sys.argv[1]))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.getcwd(), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "imported")], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "True"  # imported by us afterwards, not by tensorboardX
+    assert (tmp_path / "imported").read_text() == "x"  # once
+
+
 def test_time_line_splits_the_wall_clock_into_its_phases():
     result = dict(init_s=3.5, compile_s=8.0, train_s=60.0, eval_s=11.5, checkpoint_s=2.25, log_s=0.5)
     line = train_cli.time_line(91.0, 9.0, result)

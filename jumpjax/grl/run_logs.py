@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import os
+import sys
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -82,12 +83,31 @@ class CsvLogger:
         pass
 
 
+def summary_writer_class():
+    """tensorboardX's ``SummaryWriter``, imported without torch.
+
+    tensorboardX imports torch at its own import whenever torch is installed (to accept torch
+    tensors, which jumpjax never logs). On a GPU image that has torch, that import took about 10 s
+    of a 64 s training run (H200, BENCHMARKS.md). While tensorboardX imports, ``import torch``
+    raises ImportError, which tensorboardX takes as "no torch"; a process that already imported
+    torch keeps it, and later imports of torch work as before."""
+    if "tensorboardX" not in sys.modules and "torch" not in sys.modules:
+        sys.modules["torch"] = None  # the import system's "not importable" marker
+        try:
+            from tensorboardX import SummaryWriter
+        finally:
+            if sys.modules.get("torch", 0) is None:
+                del sys.modules["torch"]
+        return SummaryWriter
+    from tensorboardX import SummaryWriter
+    return SummaryWriter
+
+
 class TensorBoardLogger:
     """``agent_XXX/tensorboard``: training logs under ``train/``, evaluations under ``eval_``."""
 
     def __init__(self, run: RunDir, start: int):
-        from tensorboardX import SummaryWriter
-
+        SummaryWriter = summary_writer_class()
         self._writers = [SummaryWriter(os.path.join(run.agent_dir(i), "tensorboard"), purge_step=start + 1)
                          for i in range(len(run.agents))]
 
