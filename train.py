@@ -160,7 +160,8 @@ def main(argv=None):
 def time_line(wall_s: float, setup_s: float, result: dict) -> str:
     """Where the process's wall clock went: start-up (imports, the backend, the simulator's settle,
     the run directory), the initial state, compile, training (its evaluations apart), checkpoints,
-    the loggers (their set-up, rows and closing), and the rest (the printing, result.json)."""
+    the loggers (their set-up and closing; a writer thread writes their rows), and the rest (the
+    printing, result.json)."""
     chunks = result["train_s"] - result["eval_s"]
     rest = wall_s - setup_s - sum(result[k] for k in ("init_s", "compile_s", "train_s", "checkpoint_s", "log_s"))
     return (f"wall {wall_s:.1f} s: start-up {setup_s:.1f} s, initial state {result['init_s']:.1f} s, compile "

@@ -41,6 +41,8 @@ class ChunkTimes:
         self.rows, self.last = [], 0.0
 
     def __call__(self, row):
+        if row.late:  # a deferred evaluation's numbers for an earlier chunk (train.eval_deferred)
+            return
         dt, self.last = row.wall_s - self.last, row.wall_s
         self.rows.append(dict(episodes=row.episodes, seconds=dt, evaluated=row.evals is not None,
                               computed_steps=int(np.sum(row.logs["computed_steps"])), updates=int(np.sum(row.logs["updates"]))))

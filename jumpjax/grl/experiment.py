@@ -294,11 +294,14 @@ class Experiment:
         """Trains to ``cfg.train.episodes`` (or ``stop_after``); returns timings and the last evaluation.
 
         ``train_s`` counts the chunks and their evaluations (``eval_s`` of it, with any wait for the
-        evaluation's background compile; with ``train.eval_deferred``, the one rollout at the end), not the checkpoints (``checkpoint_s``: their host copies,
-        and the wait for the writer thread at the end). ``init_s`` is the initial (or restored) state,
-        ``log_s`` the loggers' time (CSV, TensorBoard, the progress line: their set-up, rows and closing).
+        evaluation's background compile; with ``train.eval_deferred``, the one rollout at the end),
+        not the checkpoints (``checkpoint_s``: their device copies, and the wait at the end for the
+        writer thread, which writes the checkpoints and the log rows). ``init_s`` is the initial (or
+        restored) state, ``log_s`` the loggers' set-up and closing and the handing over of rows.
 
-        Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line).
+        Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line),
+        called in order by one writer thread; all have run when ``train`` returns, and a logger's
+        error is raised then.
         """
         tc = self.cfg.train
         start = self.latest_checkpoint() if resume else 0
@@ -322,8 +325,13 @@ class Experiment:
         log_s = time.perf_counter() - t_log
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
         episodes, train_s, eval_s, save_s, last_eval = start, 0.0, 0.0, 0.0, None
-        # checkpoints are written by a thread while the next chunks train (the GPU does not wait)
-        writer, written = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-checkpoint"), []
+        # checkpoints and log rows are written by one thread, in order, while the next chunks train:
+        # the device does not wait for the host's files (nor the loop for a GIL that a background
+        # compile holds)
+        writer, written = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-writer"), []
+
+        def log_row(row):
+            written.append(writer.submit(lambda: [log(row) for log in loggers]))
         try:
             for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
@@ -346,8 +354,7 @@ class Experiment:
                 episodes = boundary
                 train_s += time.perf_counter() - t
                 t_log = time.perf_counter()
-                for log in loggers:
-                    log(run_logs.LogRow(episodes, train_s, logs, evals))
+                log_row(run_logs.LogRow(episodes, train_s, logs, evals))
                 log_s += time.perf_counter() - t_log
                 if save:
                     t_save = time.perf_counter()
@@ -362,12 +369,11 @@ class Experiment:
                 for m, boundary in enumerate(plan):
                     last_eval = jax.tree.map(lambda x: x[m], late)
                     t_log = time.perf_counter()
-                    for log in loggers:
-                        log(run_logs.LogRow(boundary, train_s, {}, last_eval, late=True))
+                    log_row(run_logs.LogRow(boundary, train_s, {}, last_eval, late=True))
                     log_s += time.perf_counter() - t_log
         finally:
             t_save = time.perf_counter()
-            writer.shutdown(wait=True)  # every checkpoint on disk before train returns (or raises)
+            writer.shutdown(wait=True)  # every checkpoint and row on disk before train returns (or raises)
             save_s += time.perf_counter() - t_save
             t_log = time.perf_counter()
             for log in loggers:
@@ -375,7 +381,7 @@ class Experiment:
             bar.close()
             log_s += time.perf_counter() - t_log
         for future in written:
-            future.result()  # a failed write raises here
+            future.result()  # a failed write (a checkpoint, a logger's row) raises here
         used = deferred if deferred is not None else evaluate
         here = self._deferred_compiled_here if deferred is not None else self._compiled_here
         result = dict(episodes=episodes, compile_s=compile_s, eval_deferred=deferred is not None,
