@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -296,6 +297,39 @@ def test_deferred_evaluations_score_each_milestone_as_the_inline_ones(tmp_path, 
     with pytest.raises(ValueError, match="no row"):  # a late evaluation needs the row it belongs to
         logger = run_logs.CsvLogger(experiment.run, 0)
         logger(run_logs.LogRow(48, 0.0, {}, {"n_feasible": np.array([1])}, late=True))
+
+
+class _RowRecorder:
+    """A logger that records each row's (episodes, late) and the thread that handed it over."""
+
+    def __init__(self):
+        self.rows, self.threads = [], set()
+
+    def __call__(self, row):
+        self.rows.append((row.episodes, row.late))
+        self.threads.add(threading.current_thread().name)
+
+    def close(self):
+        pass
+
+
+def test_log_rows_reach_the_loggers_in_order_from_the_writer_thread_and_their_errors_surface(tmp_path, full_run):
+    """Rows go to the loggers in order, from the writer thread (with the checkpoints), late rows
+    last; a logger that fails makes train raise once the run's files are written."""
+    recorder = _RowRecorder()
+    cfg = make_config("tiny", ["train.eval_deferred=true"])
+    Experiment.create(cfg, str(tmp_path / "rows"), [0], sweep_grid([])).train(progress=False, loggers=[recorder])
+    assert recorder.rows == [(48, False), (96, False), (144, False), (48, True), (96, True), (144, True)]
+    assert recorder.threads and all(name.startswith("jumpjax-writer") for name in recorder.threads)
+
+    class Failing(_RowRecorder):
+        def __call__(self, row):
+            raise OSError("disk full")
+
+    bad = Experiment.create(make_config("tiny"), str(tmp_path / "bad"), [0], sweep_grid([]))
+    with pytest.raises(OSError, match="disk full"):
+        bad.train(progress=False, loggers=[Failing()])
+    assert checkpoint.steps(os.path.join(bad.run_dir, "agent_000", "checkpoints")) == [48, 96, 144]
 
 
 def test_resume_is_bit_identical(tmp_path, full_run):
