@@ -479,9 +479,11 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(swept, demos_pa
 
 
 def test_sharded_agents_equal_the_single_device_run(tmp_path, swept, demos_path):
-    """Two agents on two forced host devices give the per-agent results of the unsharded run."""
+    """Two agents on two forced host devices give the per-agent results of the unsharded run; the
+    sharded run defers its evaluations (a multi-GPU host's default), the unsharded one does not."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", PYTHONPATH=ROOT)
-    argv = [sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--set", f"train.demonstrations={demos_path}"]
+    argv = [sys.executable, os.path.join(ROOT, "train.py"), "--preset", "tiny", "--set", f"train.demonstrations={demos_path}",
+            "--set", "train.eval_deferred=true"]
     for spec in SWEPT:
         argv += ["--sweep", spec]
     out = subprocess.run(argv + ["--stop-after", "96", "--run-dir", str(tmp_path / "sharded"), "--no-progress"],
@@ -489,7 +491,9 @@ def test_sharded_agents_equal_the_single_device_run(tmp_path, swept, demos_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.load(open(tmp_path / "sharded" / "config.json"))["environment"]["device_count"] == 2
     a = json.load(open(os.path.join(swept.run_dir, "result.json")))["eval"]
-    b = json.load(open(tmp_path / "sharded" / "result.json"))["eval"]
+    result = json.load(open(tmp_path / "sharded" / "result.json"))
+    b = result["eval"]
+    assert result["eval_deferred"] and not json.load(open(os.path.join(swept.run_dir, "result.json")))["eval_deferred"]
     for key in ("front_mean_rpe", "back_mean_rpe", "n_feasible"):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-4, err_msg=key)
 
