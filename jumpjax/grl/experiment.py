@@ -52,6 +52,13 @@ _PROGRAMS: "collections.OrderedDict[tuple, tuple]" = collections.OrderedDict()
 _PROGRAMS_KEPT = 4
 
 
+def _remember(key, programs) -> None:
+    """Keeps ``programs`` under ``key``, the least recently used beyond ``_PROGRAMS_KEPT`` dropped."""
+    _PROGRAMS[key] = programs
+    while len(_PROGRAMS) > _PROGRAMS_KEPT:
+        _PROGRAMS.popitem(last=False)
+
+
 class _Compiling:
     """A compiled program that may still be compiling: the first call waits for it.
 
@@ -248,9 +255,7 @@ class Experiment:
         params = jax.tree.map(_abstract, (state.agent.actor_params, self.hparams))
         when = "lazy" if self.cfg.train.eval_deferred else "background" if jax.default_backend() != "cpu" else "now"
         evaluate = _Compiling(lambda: self._eval.lower(*params).compile(), when)
-        _PROGRAMS[key] = (chunk, evaluate)
-        while len(_PROGRAMS) > _PROGRAMS_KEPT:
-            _PROGRAMS.popitem(last=False)
+        _remember(key, (chunk, evaluate))
         return chunk, evaluate
 
     def _deferred_program(self, state, n: int) -> _Compiling:
@@ -271,9 +276,7 @@ class Experiment:
 
             like = jax.tree.map(_abstract, (tuple([state.agent.actor_params] * n), self.hparams))
             when = "background" if jax.default_backend() != "cpu" else "lazy"  # the CPU's cores train meanwhile
-            _PROGRAMS[key] = _Compiling(lambda: jax.jit(evaluate).lower(*like).compile(), when)
-            while len(_PROGRAMS) > _PROGRAMS_KEPT:
-                _PROGRAMS.popitem(last=False)
+            _remember(key, _Compiling(lambda: jax.jit(evaluate).lower(*like).compile(), when))
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
 

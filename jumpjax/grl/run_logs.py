@@ -91,15 +91,14 @@ def summary_writer_class():
     of a 64 s training run (H200, BENCHMARKS.md). While tensorboardX imports, ``import torch``
     raises ImportError, which tensorboardX takes as "no torch"; a process that already imported
     torch keeps it, and later imports of torch work as before."""
-    if "tensorboardX" not in sys.modules and "torch" not in sys.modules:
+    block = "tensorboardX" not in sys.modules and "torch" not in sys.modules
+    if block:
         sys.modules["torch"] = None  # the import system's "not importable" marker
-        try:
-            from tensorboardX import SummaryWriter
-        finally:
-            if sys.modules.get("torch", 0) is None:
-                del sys.modules["torch"]
-        return SummaryWriter
-    from tensorboardX import SummaryWriter
+    try:
+        from tensorboardX import SummaryWriter
+    finally:
+        if block and sys.modules.get("torch", 0) is None:
+            del sys.modules["torch"]
     return SummaryWriter
 
 
