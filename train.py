@@ -139,7 +139,11 @@ def main(argv=None):
         print(f"demonstrations: {experiment.demos.size} targets, cloned with td3.bc_weight; solving them cost "
               f"{meta.get('episodes', '?')} episodes and {meta.get('seconds', float('nan')):.0f} s")
     setup_s = time.perf_counter() - started
-    result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
+    from jumpjax.runs import program_cache
+
+    # the chunk's traced program, by what its trace depends on: a warm run skips tracing it too
+    with program_cache.enabled(os.path.join(cache, "programs") if cache else None):
+        result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
     if result["eval_compiled_in_background"]:
         evaluation = f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
     elif result.get("eval_deferred"):
@@ -147,7 +151,8 @@ def main(argv=None):
     else:
         evaluation = f"the evaluation's {result['eval_compile_s']:.1f} s of it"
     print(f"compile {result['compile_s']:.1f} s ({evaluation}), training {result['train_s']:.1f} s "
-          f"({result['episodes_per_s']:.0f} episodes/s), {result['episodes']} episodes")
+          f"({result['episodes_per_s']:.0f} episodes/s), {result['episodes']} episodes"
+          + ("; the chunk's traced program loaded from the program cache" if result.get("chunk_loaded") else ""))
     if result["eval"]:
         ev = result["eval"]
         for i in range(len(ev["front_mean_rpe"])):

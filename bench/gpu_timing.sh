@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Issue 8's wall-clock bars on one GPU machine, in one device call (run after the wheel install):
 #
-#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, throughput, ik_ab, seeds8 (default cold_warm,throughput,seeds8)
+#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, flags_ab, throughput, ik_ab, seeds8 (default cold_warm,throughput,seeds8)
 #
 #   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
 #               XLA cache folder (cold), then again with the same folder (warm); wall clock of each
 #               process from the shell, plus train.py's own compile / training split (result.json);
 #               PROFILE=1 adds a third, warm run under cProfile (profile_cumulative.txt).
+#   flags_ab    one cold `train.py --preset $PRESET` per entry of $FLAG_SETS ('|'-separated XLA_FLAGS
+#               values, default '--xla_gpu_autotune_level=0'), each with a new cache folder: what the
+#               flags do to the cold compile and to the training (compare with cold_warm's cold run)
 #   throughput  bench/throughput.py's pool at steady state, $MODES (default fast,accurate) over $POOL
 #               (default 32768:10,8192:10), no MuJoCo C baseline.
 #   ik_ab       the pool in fast mode over $POOL (default 32768:10,5000:10) with the numeric IK as one
@@ -44,6 +47,17 @@ case ",$parts," in *,cold_warm,*)
   fi
   for r in cold warm; do cp "/tmp/t_$r/result.json" "$out/result_$r.json" 2>/dev/null
     cp "/tmp/t_$r/agent_000/metrics.csv" "$out/metrics_$r.csv" 2>/dev/null; done ;;
+esac
+case ",$parts," in *,flags_ab,*)
+  IFS='|' read -r -a flag_sets <<< "${FLAG_SETS:---xla_gpu_autotune_level=0}"
+  i=0
+  for flags in "${flag_sets[@]}"; do
+    echo "| cold, XLA_FLAGS=$flags | process wall | |" >> "$table"
+    timed "flags$i" env XLA_FLAGS="$flags" $train --run-dir "/tmp/t_flags$i" --cache-dir "/tmp/xla-flags$i"
+    cp "/tmp/t_flags$i/result.json" "$out/result_flags$i.json" 2>/dev/null
+    cp "/tmp/t_flags$i/agent_000/metrics.csv" "$out/metrics_flags$i.csv" 2>/dev/null
+    i=$((i + 1))
+  done ;;
 esac
 case ",$parts," in *,throughput,*)
   timed throughput python3 bench/throughput.py --modes "${MODES:-fast,accurate}" --pool "${POOL:-32768:10,8192:10}" --c-jumps 0 \

@@ -1,5 +1,6 @@
 """The GRL training loop: exploration schedule, target stream, learning, resume, sweeps, CLI."""
 
+import collections
 import csv
 import json
 import os
@@ -16,7 +17,8 @@ import train as train_cli
 from jumpjax.agents import td3
 from jumpjax.grl import run_logs, trainer
 from jumpjax.jump import reward
-from jumpjax.runs import checkpoint
+from jumpjax.runs import checkpoint, program_cache
+from jumpjax.grl import experiment as experiment_module
 from jumpjax.grl.experiment import Experiment
 from jumpjax.runs.run_config import apply_overrides, make_config, sweep_grid
 
@@ -341,6 +343,28 @@ def test_resume_is_bit_identical(tmp_path, full_run):
         np.testing.assert_array_equal(a, b)
     rows = open(os.path.join(resumed.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["48", "96", "144"]
+
+
+def test_a_run_resumed_on_a_chunk_loaded_from_the_program_cache_is_bit_identical(tmp_path, full_run, monkeypatch):
+    """The training chunk traced, exported and stored, then loaded into a fresh program table
+    (``program_cache``, what a warm ``train.py`` does) and resumed from a checkpoint, trains the
+    same bits as the traced program run straight through."""
+    split, result = _run(tmp_path, "split", stop_after=96)
+    assert result["chunk_loaded"] is False  # the cache is off unless a caller turns it on
+    with program_cache.enabled(str(tmp_path / "programs")) as where:
+        monkeypatch.setattr(experiment_module, "_PROGRAMS", collections.OrderedDict())
+        stored = Experiment.load(split.run_dir)
+        stored._programs(stored.restore(96))  # traced, exported and stored
+        assert not stored.chunk_loaded and len(os.listdir(where)) == 1
+        monkeypatch.setattr(experiment_module, "_PROGRAMS", collections.OrderedDict())
+        resumed, result = _run(tmp_path, "split", resume=True)
+    assert result["chunk_loaded"] is True and result["episodes"] == 144
+    straight, _ = full_run
+    for a, b in zip(_params(straight.state), _params(resumed.state)):
+        np.testing.assert_array_equal(a, b)
+    rows = lambda e: [r.split(",")[:1] + r.split(",")[2:] for r in  # every column but the wall clock
+                      open(os.path.join(e.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()]
+    assert rows(resumed) == rows(straight)
 
 
 def test_one_compiled_program_per_configuration_and_process(tmp_path):

@@ -24,7 +24,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jumpjax import __version__
 from jumpjax.grl import demonstrations, run_logs, trainer
-from jumpjax.runs import checkpoint, determinism
+from jumpjax.runs import checkpoint, determinism, program_cache
 from jumpjax.runs.run_config import RunConfig, apply_overrides, to_dict
 from jumpjax.runs.run_dir import Agent, RunDir
 from jumpjax.jump.simulator import Simulator
@@ -130,7 +130,9 @@ class Experiment:
         self.hparams = _stack([trainer.make_hparams(apply_overrides(cfg, a.overrides)) for a in agents])
         self.mesh = self._mesh(len(agents))
         self.demos, self.demo_meta = self._demonstrations()
-        self._chunk = jax.jit(lambda s, h, end, d: trainer.train_chunk(self.sim, cfg, s, h, end, d), donate_argnums=0)
+        self._train_chunk = lambda s, h, end, d: trainer.train_chunk(self.sim, cfg, s, h, end, d)
+        self._chunk = jax.jit(self._train_chunk, donate_argnums=0)
+        self.chunk_loaded = False  # the chunk's traced program came from program_cache (not traced here)
         self.eval_targets = load_targets(cfg.train.eval_targets)
         self._eval = jax.jit(lambda p, h: trainer.evaluate(self.eval_sim, cfg, p, h, self.eval_targets)["summary"])
 
@@ -251,7 +253,11 @@ class Experiment:
         if key in _PROGRAMS:
             _PROGRAMS.move_to_end(key)
             return _PROGRAMS[key]
-        chunk = self._chunk.lower(state, self.hparams, np.int32(0), self.demos).compile()
+        args = (state, self.hparams, np.int32(0), self.demos)
+        if self.mesh is None:  # one device: the traced program may come from disk (program_cache)
+            chunk, self.chunk_loaded = program_cache.load_or_compile("chunk", key, self._train_chunk, args, donate_first=True)
+        else:
+            chunk = self._chunk.lower(*args).compile()
         params = jax.tree.map(_abstract, (state.agent.actor_params, self.hparams))
         when = "lazy" if self.cfg.train.eval_deferred else "background" if jax.default_backend() != "cpu" else "now"
         evaluate = _Compiling(lambda: self._eval.lower(*params).compile(), when)
@@ -390,7 +396,7 @@ class Experiment:
         result = dict(episodes=episodes, compile_s=compile_s, eval_deferred=deferred is not None,
                       eval_compile_s=used.compile_s if here and used.compiled else 0.0,
                       eval_compiled_in_background=used.background, train_s=train_s, eval_s=eval_s,
-                      checkpoint_s=save_s, init_s=init_s, log_s=log_s,
+                      checkpoint_s=save_s, init_s=init_s, log_s=log_s, chunk_loaded=self.chunk_loaded,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:
