@@ -623,3 +623,15 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
         program = _Compiling(bad, when)
         with pytest.raises(TypeError, match="dot_general"):
             program(x, y)  # at the call
+
+
+def test_only_the_gpu_compiles_the_initial_state_and_the_evaluations_without_autotuning():
+    from jumpjax.grl.experiment import quick_compile_options
+
+    assert quick_compile_options("gpu") == {"xla_gpu_autotune_level": 0}
+    assert quick_compile_options("cpu") is None  # the CPU's programs are compiled as before
+    jax.jit(lambda x: x + 1).lower(1.0).compile(quick_compile_options("cpu"))  # accepted as it is
+    # a real XLA debug option (a misspelt one is refused at compile time, on any backend)
+    jax.jit(lambda x: x + 2).lower(1.0).compile(quick_compile_options("gpu"))
+    with pytest.raises(Exception, match="xla_gpu_autotune_levl"):
+        jax.jit(lambda x: x + 3).lower(1.0).compile({"xla_gpu_autotune_levl": 0})

@@ -107,6 +107,15 @@ def _abstract(x):
     return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if isinstance(sharding, NamedSharding) else None)
 
 
+def quick_compile_options(backend: str) -> dict | None:
+    """XLA options for the programs that run for little time beside their compile: the initial
+    state (once) and the evaluations (one rollout each, latency-bound). On a GPU they skip XLA's
+    autotuning: on one H100 the deferred evaluation then compiled in 15.9 s instead of 35.9 s and
+    ran as fast (BENCHMARKS.md, "A cache of the chunk's traced program"). The training chunk keeps
+    XLA's defaults: with no autotuning its training took 38 s instead of 30 s."""
+    return {"xla_gpu_autotune_level": 0} if backend in ("gpu", "cuda", "rocm") else None
+
+
 # a copy of a tree on its device, in one program (op by op, each leaf shape compiled its own)
 _device_copy = jax.jit(lambda tree: jax.tree.map(jnp.copy, tree))
 
@@ -179,7 +188,9 @@ class Experiment:
     def initial_state(self):
         """The agents' fresh states, stacked, from one compiled program. Run op by op, the flax and
         MJX initialisers compiled dozens of small programs, and a tiny run started about 7 s later."""
-        return self._place(jax.jit(self._init)(self._keys()))
+        keys = self._keys()
+        init = jax.jit(self._init).lower(keys).compile(quick_compile_options(jax.default_backend()))
+        return self._place(init(keys))
 
     def state_shapes(self):
         """The shapes and dtypes of ``initial_state()``, traced but not compiled or run."""
@@ -260,7 +271,8 @@ class Experiment:
             chunk = self._chunk.lower(*args).compile()
         params = jax.tree.map(_abstract, (state.agent.actor_params, self.hparams))
         when = "lazy" if self.cfg.train.eval_deferred else "background" if jax.default_backend() != "cpu" else "now"
-        evaluate = _Compiling(lambda: self._eval.lower(*params).compile(), when)
+        options = quick_compile_options(jax.default_backend())
+        evaluate = _Compiling(lambda: self._eval.lower(*params).compile(options), when)
         _remember(key, (chunk, evaluate))
         return chunk, evaluate
 
@@ -282,7 +294,8 @@ class Experiment:
 
             like = jax.tree.map(_abstract, (tuple([state.agent.actor_params] * n), self.hparams))
             when = "background" if jax.default_backend() != "cpu" else "lazy"  # the CPU's cores train meanwhile
-            _remember(key, _Compiling(lambda: jax.jit(evaluate).lower(*like).compile(), when))
+            options = quick_compile_options(jax.default_backend())
+            _remember(key, _Compiling(lambda: jax.jit(evaluate).lower(*like).compile(options), when))
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
 
