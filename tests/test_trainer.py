@@ -635,3 +635,12 @@ def test_only_the_gpu_compiles_the_initial_state_and_the_evaluations_without_aut
     jax.jit(lambda x: x + 2).lower(1.0).compile(quick_compile_options("gpu"))
     with pytest.raises(Exception, match="xla_gpu_autotune_levl"):
         jax.jit(lambda x: x + 3).lower(1.0).compile({"xla_gpu_autotune_levl": 0})
+
+
+def test_a_run_starts_without_importing_orbax():
+    """orbax loads at the first checkpoint, in the writer thread, not in a run's start-up."""
+    code = ("import sys, train; from jumpjax.grl.experiment import Experiment; from jumpjax.grl import run_logs; "
+            "from jumpjax.runs import checkpoint; print(sorted(m for m in sys.modules if m.startswith('orbax')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+    assert checkpoint.steps(os.path.join(ROOT, "no such folder")) == []  # needs no orbax either

@@ -1,4 +1,8 @@
-"""Orbax checkpoints of an agent's full training state, one manager per agent directory."""
+"""Orbax checkpoints of an agent's full training state, one manager per agent directory.
+
+orbax is imported at the first use (``_ocp``), not with this module: a run's first checkpoint is
+written by its writer thread while training goes on, so the import (about 0.3 s on this CPU, about
+1 s on a GPU host) leaves a run's start-up."""
 
 from __future__ import annotations
 
@@ -7,20 +11,27 @@ import os
 
 import jax
 import numpy as np
-import orbax.checkpoint as ocp
 
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt, or does not fit the run's configuration."""
 
 
-def _manager(directory: str) -> ocp.CheckpointManager:
+def _ocp():
+    import orbax.checkpoint
+
+    return orbax.checkpoint
+
+
+def _manager(directory: str):
+    ocp = _ocp()
     options = ocp.CheckpointManagerOptions(max_to_keep=None, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager(os.path.abspath(directory), options=options)
 
 
 def save(directory: str, step: int, state, keep: set[int]) -> None:
     """Saves ``state`` at ``step``; earlier checkpoints not in ``keep`` are deleted."""
+    ocp = _ocp()
     with _manager(directory) as manager:
         manager.save(step, args=ocp.args.StandardSave(state), force=True)
         manager.wait_until_finished()
@@ -40,6 +51,7 @@ def restore(directory: str, step: int, like):
     """Restores the checkpoint at ``step`` into the structure, shapes and dtypes of ``like``."""
     if step not in steps(directory):
         raise CheckpointError(f"no checkpoint at step {step} in {directory} (found {steps(directory)})")
+    ocp = _ocp()
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
     try:
         with _manager(directory) as manager:
@@ -62,6 +74,7 @@ def restore_part(directory: str, step: int, paths):
     if step not in steps(directory):
         raise CheckpointError(f"no checkpoint at step {step} in {directory} (found {steps(directory)})")
     item_dir = os.path.join(os.path.abspath(directory), str(step), "default")
+    ocp = _ocp()
     checkpointer = ocp.PyTreeCheckpointer()
     absl = logging.getLogger("absl")
     level = absl.level
