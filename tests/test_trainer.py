@@ -270,6 +270,32 @@ def test_tensorboard_logger_does_not_import_torch_but_leaves_it_importable(tmp_p
     assert (tmp_path / "imported").read_text() == "x"  # once
 
 
+def test_jumpjax_imports_mjx_without_networkx_but_leaves_it_importable(tmp_path):
+    """trimesh (mujoco.mjx's mesh code) imports networkx when it can (1 s on the GPU image):
+    jumpjax's import blocks it, the simulator still builds, and networkx imports afterwards."""
+    fake = tmp_path / "networkx"
+    fake.mkdir()
+    (fake / "__init__.py").write_text(f"open({str(tmp_path / 'imported')!r}, 'a').write('x')\n")
+    code = ("import sys, jumpjax, trimesh; assert 'networkx' not in sys.modules; "
+            "jumpjax.Simulator(jumpjax.SimConfig(float64=False)); import os, networkx; print(os.path.exists(sys.argv[1]))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.getcwd(), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "imported")], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "True"  # imported by us afterwards, not by trimesh
+    assert (tmp_path / "imported").read_text() == "x"
+
+
+def test_imports_without_blocks_only_in_the_block_and_only_what_is_not_imported():
+    from jumpjax.runs import imports
+
+    with imports.without("jumpjax_no_such_module", "json"):
+        with pytest.raises(ImportError):
+            import jumpjax_no_such_module  # noqa: F401
+        import json  # already imported: untouched
+        assert json.dumps([1]) == "[1]"
+    assert "jumpjax_no_such_module" not in sys.modules  # the marker is gone again
+
+
 def test_time_line_splits_the_wall_clock_into_its_phases():
     result = dict(init_s=3.5, compile_s=8.0, train_s=60.0, eval_s=11.5, checkpoint_s=2.25, log_s=0.5)
     line = train_cli.time_line(91.0, 9.0, result)

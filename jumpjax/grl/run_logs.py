@@ -17,6 +17,7 @@ import sys
 import numpy as np
 from tqdm.auto import tqdm
 
+from jumpjax.runs import imports
 from jumpjax.runs.run_dir import RunDir
 
 
@@ -91,14 +92,8 @@ def summary_writer_class():
     of a 64 s training run (H200, BENCHMARKS.md). While tensorboardX imports, ``import torch``
     raises ImportError, which tensorboardX takes as "no torch"; a process that already imported
     torch keeps it, and later imports of torch work as before."""
-    block = "tensorboardX" not in sys.modules and "torch" not in sys.modules
-    if block:
-        sys.modules["torch"] = None  # the import system's "not importable" marker
-    try:
+    with imports.without(*(() if "tensorboardX" in sys.modules else ("torch",))):
         from tensorboardX import SummaryWriter
-    finally:
-        if block and sys.modules.get("torch", 0) is None:
-            del sys.modules["torch"]
     return SummaryWriter
 
 
