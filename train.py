@@ -149,7 +149,7 @@ def main(argv=None):
     elif result.get("eval_deferred"):
         evaluation = f"+ {result['eval_compile_s']:.1f} s for the evaluation, after the last chunk"
     else:
-        evaluation = f"the evaluation's {result['eval_compile_s']:.1f} s of it"
+        evaluation = f"the evaluation's {result['eval_compile_s']:.1f} s beside it"
     print(f"compile {result['compile_s']:.1f} s ({evaluation}), training {result['train_s']:.1f} s "
           f"({result['episodes_per_s']:.0f} episodes/s), {result['episodes']} episodes"
           + ("; the chunk's traced program loaded from the program cache" if result.get("chunk_loaded") else ""))

@@ -624,11 +624,12 @@ def test_quick_preset_learns_over_the_random_policy_with_layernorm_and_its_sched
             saved["td3_hparams"]["expl_noise_decay"], saved["train_params"]["updates_per_episode"]) == (0.4, 0.1, 1000.0, 1.0)
 
 
-@pytest.mark.parametrize("when", ["now", "background", "lazy"])
+@pytest.mark.parametrize("when", ["now", "background", "beside", "lazy"])
 def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_and_errors(when):
-    """The evaluation program of an accelerator run compiles in a thread (CPU runs compile it at
-    once; a deferred run's per-chunk one only if called); either way the first call returns the
-    compiled program's result, and a compile error surfaces there, not silently."""
+    """The evaluation program of an accelerator run compiles in a thread (a CPU run's in a thread
+    beside the chunk's compile, awaited before training; a deferred run's per-chunk one only if
+    called); either way the first call returns the compiled program's result, and a compile error
+    surfaces there, not silently."""
     from jumpjax.grl.experiment import _Compiling
 
     f = jax.jit(lambda x, y: jnp.sin(x) @ y)
@@ -649,6 +650,8 @@ def test_evaluation_program_compiled_in_the_background_gives_the_same_answers_an
         program = _Compiling(bad, when)
         with pytest.raises(TypeError, match="dot_general"):
             program(x, y)  # at the call
+    with pytest.raises(ValueError, match="when must be"):
+        _Compiling(bad, "soon")
 
 
 def test_only_the_gpu_compiles_the_initial_state_and_the_evaluations_without_autotuning():

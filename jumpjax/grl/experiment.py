@@ -62,18 +62,21 @@ def _remember(key, programs) -> None:
 class _Compiling:
     """A compiled program that may still be compiling: the first call waits for it.
 
-    ``when`` is ``"now"`` (compiled here), ``"background"`` (in a thread, while the caller goes on)
-    or ``"lazy"`` (at the first call or ``compile_s``, so a program that is never called is never
-    compiled)."""
+    ``when`` is ``"now"`` (compiled here), ``"background"`` (in a thread, while the caller goes on:
+    its time is not the caller's), ``"beside"`` (in a thread, beside other compiles that the caller
+    then waits with: its time is part of the caller's) or ``"lazy"`` (at the first call or
+    ``compile_s``, so a program that is never called is never compiled)."""
 
     def __init__(self, compile_fn, when: str):
         def timed():
             t = time.perf_counter()
             program = compile_fn()
             return program, time.perf_counter() - t
+        if when not in ("now", "background", "beside", "lazy"):
+            raise ValueError(f"when must be now, background, beside or lazy, got {when!r}")
         self.background = when == "background"
         self._timed, self._future = timed, None
-        if when == "background":
+        if when in ("background", "beside"):
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-compile")
             self._future = pool.submit(timed)
             pool.shutdown(wait=False)
@@ -253,26 +256,33 @@ class Experiment:
     def _programs(self, state):
         """The compiled chunk and evaluation programs for ``state``, compiled once per process.
 
-        The chunk is compiled first. On an accelerator the evaluation is then traced and compiled
-        in a background thread while the first chunks train (awaited at the first evaluation); on
-        the CPU, where the compile would take its cores from the training, it is compiled at once
-        (the README's quick run, 2 cores: 452 s in the background against 406 s at once). With
-        ``train.eval_deferred`` it is compiled only if it is called (``_deferred_program`` scores
-        the run)."""
+        On an accelerator the chunk is compiled first, then the evaluation is traced and compiled
+        in a background thread while the first chunks train (awaited at the first evaluation). On
+        the CPU a compile during training takes the training's cores (the README's quick run, 2
+        cores: 452 s in the background against 406 s at once), so both compile before training, in
+        two threads: one XLA:CPU compile keeps about 1.45 of 2 cores busy, and the tiny preset's two
+        compiled in 23.8 s side by side against 30.1 s one after the other. With
+        ``train.eval_deferred`` the evaluation is compiled only if it is called
+        (``_deferred_program`` scores the run)."""
         key = self._program_key(state)
         self._compiled_here = key not in _PROGRAMS
         if key in _PROGRAMS:
             _PROGRAMS.move_to_end(key)
             return _PROGRAMS[key]
+        params = jax.tree.map(_abstract, (state.agent.actor_params, self.hparams))
+        when = "lazy" if self.cfg.train.eval_deferred else "background" if jax.default_backend() != "cpu" else "beside"
+        options = quick_compile_options(jax.default_backend())
+        compile_eval = lambda: _Compiling(lambda: self._eval.lower(*params).compile(options), when)
+        evaluate = compile_eval() if when == "beside" else None  # it starts before the chunk
         args = (state, self.hparams, np.int32(0), self.demos)
         if self.mesh is None:  # one device: the traced program may come from disk (program_cache)
             chunk, self.chunk_loaded = program_cache.load_or_compile("chunk", key, self._train_chunk, args, donate_first=True)
         else:
             chunk = self._chunk.lower(*args).compile()
-        params = jax.tree.map(_abstract, (state.agent.actor_params, self.hparams))
-        when = "lazy" if self.cfg.train.eval_deferred else "background" if jax.default_backend() != "cpu" else "now"
-        options = quick_compile_options(jax.default_backend())
-        evaluate = _Compiling(lambda: self._eval.lower(*params).compile(options), when)
+        if evaluate is None:
+            evaluate = compile_eval()
+        else:
+            evaluate.compile_s  # noqa: B018 - waits: the CPU trains once both are compiled
         _remember(key, (chunk, evaluate))
         return chunk, evaluate
 
