@@ -199,6 +199,14 @@ class Experiment:
         """The shapes and dtypes of ``initial_state()``, traced but not compiled or run."""
         return jax.eval_shape(self._init, self._keys())
 
+    def _abstract_state(self):
+        """What the programs compile from: ``state_shapes()``, on the agents' sharding if any."""
+        shapes = self.state_shapes()
+        if self.mesh is not None:
+            sharding = NamedSharding(self.mesh, PartitionSpec("agents"))
+            shapes = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), shapes)
+        return jax.tree.map(_abstract, shapes)
+
     def _keys(self):
         return np.stack([np.asarray(jax.random.PRNGKey(a.seed)) for a in self.agents])  # any int seed, as before
 
@@ -245,8 +253,8 @@ class Experiment:
         """What the compiled programs depend on: the static configuration sections (the traced ones,
         ``td3_hparams`` and ``sim_params``, reach them as arguments, as in a sweep), the eval
         targets, the shapes, shardings and dtypes of their inputs, and the precision flag."""
-        def signature(tree):
-            return tuple((x.shape, str(x.dtype), str(getattr(x, "sharding", None))) for x in jax.tree.leaves(tree))
+        def signature(tree):  # a state and its abstract shapes give one key (a device's default sharding: None)
+            return tuple((x.shape, str(x.dtype), str(_abstract(x).sharding)) for x in jax.tree.leaves(tree))
         static = {k: v for k, v in to_dict(self.cfg).items() if k in ("train", "td3", "sim")}
         static["train"] = {k: v for k, v in static["train"].items() if k != "eval_deferred"}  # when, not what
         return (json.dumps(static, sort_keys=True), np.asarray(self.eval_targets).tobytes(),
@@ -329,7 +337,9 @@ class Experiment:
         evaluation's background compile; with ``train.eval_deferred``, the one rollout at the end),
         not the checkpoints (``checkpoint_s``: their device copies, and the wait at the end for the
         writer thread, which writes the checkpoints and the log rows). ``init_s`` is the initial (or
-        restored) state, ``log_s`` the loggers' set-up and closing and the handing over of rows.
+        restored) state where it adds to the wall clock: a fresh state is built in a thread while the
+        programs compile, so ``init_s`` is only the wait for it after them (``init_total_s`` its own
+        time); ``log_s`` is the loggers' set-up and closing and the handing over of rows.
 
         Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line),
         called in order by one writer thread; all have run when ``train`` returns, and a logger's
@@ -337,13 +347,25 @@ class Experiment:
         """
         tc = self.cfg.train
         start = self.latest_checkpoint() if resume else 0
-        t = time.perf_counter()
-        state = jax.block_until_ready(self.restore(start) if resume else self.initial_state())
-        init_s = time.perf_counter() - t
         end = tc.episodes if stop_after is None else min(stop_after, tc.episodes)
         t = time.perf_counter()
-        chunk, evaluate = self._programs(state)
-        compile_s = time.perf_counter() - t
+        if resume:  # restored first: a checkpoint that does not fit fails before any compile
+            state = jax.block_until_ready(self.restore(start))
+            building = None
+        else:  # built in a thread (its own small program) while the run's programs compile from its shapes
+            pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
+            building = pool.submit(lambda: (jax.block_until_ready(self.initial_state()), time.perf_counter()))
+            pool.shutdown(wait=False)
+        restored_s = time.perf_counter() - t
+        t_compile = time.perf_counter()
+        chunk, evaluate = self._programs(self._abstract_state() if building is not None else state)
+        compile_s = time.perf_counter() - t_compile
+        init_total_s = restored_s
+        if building is not None:
+            t_wait = time.perf_counter()
+            state, built_at = building.result()
+            init_total_s = built_at - t
+        init_s = restored_s + (time.perf_counter() - t_wait if building is not None else 0.0)
         milestones = set(self._milestone_steps())
         plan = self.evaluation_plan(start, end)
         # deferred: each due evaluation keeps a copy of the actors, and one rollout scores them all
@@ -419,7 +441,8 @@ class Experiment:
         result = dict(episodes=episodes, compile_s=compile_s, eval_deferred=deferred is not None,
                       eval_compile_s=used.compile_s if here and used.compiled else 0.0,
                       eval_compiled_in_background=used.background, train_s=train_s, eval_s=eval_s,
-                      checkpoint_s=save_s, init_s=init_s, log_s=log_s, chunk_loaded=self.chunk_loaded,
+                      checkpoint_s=save_s, init_s=init_s, init_total_s=init_total_s, log_s=log_s,
+                      chunk_loaded=self.chunk_loaded,
                       episodes_per_s=(episodes - start) / max(train_s, 1e-9),
                       eval=jax.tree.map(lambda x: np.asarray(x).tolist(), last_eval))
         with open(os.path.join(self.run_dir, "result.json"), "w") as f:
