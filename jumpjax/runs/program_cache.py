@@ -39,7 +39,7 @@ import warnings
 import jax
 
 _DIR: str | None = None
-KEEP = 16  # entries kept (the least recently used go first); the chunk of tiny is ~1 MB, of paper ~3 MB
+KEEP = 16  # entries kept (the least recently used go first); tiny's chunk is 0.4 MB
 SUFFIX = ".jaxprog"
 _PACKAGES = ("flax", "optax", "chex", "numpy", "ml-dtypes")  # besides every jax* and mujoco* distribution
 # custom calls that jax.export does not vouch for but that a chunk may hold (the numeric IK as a
