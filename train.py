@@ -114,7 +114,8 @@ def main(argv=None):
     from jumpjax.runs import xla_cache
 
     cache = xla_cache.enable(args.cache_dir)
-    print(f"XLA compilation cache: {cache or 'off'}")
+    programs = os.path.join(cache, "programs") if cache else None  # the chunk's traced program (program_cache)
+    print(f"XLA compilation cache: {cache or 'off'}" + (f"; traced programs: {programs}" if programs else ""))
 
     try:
         if args.resume:
@@ -142,7 +143,7 @@ def main(argv=None):
     from jumpjax.runs import program_cache
 
     # the chunk's traced program, by what its trace depends on: a warm run skips tracing it too
-    with program_cache.enabled(os.path.join(cache, "programs") if cache else None):
+    with program_cache.enabled(programs):
         result = experiment.train(resume=bool(args.resume), stop_after=args.stop_after, progress=not args.no_progress)
     if result["eval_compiled_in_background"]:
         evaluation = f"+ {result['eval_compile_s']:.1f} s for the evaluation, in the background"
