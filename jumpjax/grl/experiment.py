@@ -348,24 +348,22 @@ class Experiment:
         tc = self.cfg.train
         start = self.latest_checkpoint() if resume else 0
         end = tc.episodes if stop_after is None else min(stop_after, tc.episodes)
-        t = time.perf_counter()
+        t, building = time.perf_counter(), None
         if resume:  # restored first: a checkpoint that does not fit fails before any compile
             state = jax.block_until_ready(self.restore(start))
-            building = None
         else:  # built in a thread (its own small program) while the run's programs compile from its shapes
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
             building = pool.submit(lambda: (jax.block_until_ready(self.initial_state()), time.perf_counter()))
             pool.shutdown(wait=False)
         restored_s = time.perf_counter() - t
         t_compile = time.perf_counter()
-        chunk, evaluate = self._programs(self._abstract_state() if building is not None else state)
+        chunk, evaluate = self._programs(state if building is None else self._abstract_state())
         compile_s = time.perf_counter() - t_compile
-        init_total_s = restored_s
+        t_wait = time.perf_counter()
         if building is not None:
-            t_wait = time.perf_counter()
             state, built_at = building.result()
-            init_total_s = built_at - t
-        init_s = restored_s + (time.perf_counter() - t_wait if building is not None else 0.0)
+        init_s = restored_s + time.perf_counter() - t_wait  # the wall clock the state added
+        init_total_s = restored_s if building is None else built_at - t
         milestones = set(self._milestone_steps())
         plan = self.evaluation_plan(start, end)
         # deferred: each due evaluation keeps a copy of the actors, and one rollout scores them all
