@@ -192,20 +192,24 @@ class Experiment:
         """The agents' fresh states, stacked, from one compiled program. Run op by op, the flax and
         MJX initialisers compiled dozens of small programs, and a tiny run started about 7 s later."""
         keys = self._keys()
-        init = jax.jit(self._init).lower(keys).compile(quick_compile_options(jax.default_backend()))
-        return self._place(init(keys))
+        return self._built(self._init_lowered(keys), keys)
+
+    def _init_lowered(self, keys):
+        """The initial state's program, traced and lowered (``.out_info``: the state's shapes)."""
+        return jax.jit(self._init).lower(keys)
+
+    def _built(self, lowered, keys):
+        """The state that ``lowered`` (``_init_lowered(keys)``) computes: compiled, run, placed."""
+        return self._place(lowered.compile(quick_compile_options(jax.default_backend()))(keys))
 
     def state_shapes(self):
         """The shapes and dtypes of ``initial_state()``, traced but not compiled or run."""
         return jax.eval_shape(self._init, self._keys())
 
-    def _abstract_state(self):
-        """What the programs compile from: ``state_shapes()``, on the agents' sharding if any."""
-        shapes = self.state_shapes()
-        if self.mesh is not None:
-            sharding = NamedSharding(self.mesh, PartitionSpec("agents"))
-            shapes = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), shapes)
-        return jax.tree.map(_abstract, shapes)
+    def _abstract_state(self, shapes):
+        """A state's ``shapes`` as the programs compile from them: on the agents' sharding, if any."""
+        sharding = None if self.mesh is None else NamedSharding(self.mesh, PartitionSpec("agents"))
+        return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), shapes)
 
     def _keys(self):
         return np.stack([np.asarray(jax.random.PRNGKey(a.seed)) for a in self.agents])  # any int seed, as before
@@ -351,13 +355,15 @@ class Experiment:
         t, building = time.perf_counter(), None
         if resume:  # restored first: a checkpoint that does not fit fails before any compile
             state = jax.block_until_ready(self.restore(start))
-        else:  # built in a thread (its own small program) while the run's programs compile from its shapes
+        else:  # traced here once, then compiled and run in a thread while the run's programs compile from its shapes
+            keys = self._keys()
+            lowered = self._init_lowered(keys)
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
-            building = pool.submit(lambda: (jax.block_until_ready(self.initial_state()), time.perf_counter()))
+            building = pool.submit(lambda: (jax.block_until_ready(self._built(lowered, keys)), time.perf_counter()))
             pool.shutdown(wait=False)
         restored_s = time.perf_counter() - t
         t_compile = time.perf_counter()
-        chunk, evaluate = self._programs(state if building is None else self._abstract_state())
+        chunk, evaluate = self._programs(state if building is None else self._abstract_state(lowered.out_info))
         compile_s = time.perf_counter() - t_compile
         t_wait = time.perf_counter()
         if building is not None:
