@@ -114,6 +114,7 @@ def test_the_key_holds_the_name_the_callers_key_and_what_the_trace_depends_on(tm
 
 
 def test_only_the_most_recently_used_entries_are_kept(tmp_path, monkeypatch):
+    assert program_cache.KEEP == 16  # a user's cache: 16 configurations (tiny's chunk is 0.4 MB)
     monkeypatch.setattr(program_cache, "KEEP", 2)
     with program_cache.enabled(str(tmp_path / "programs")) as where:
         for key in ("k1", "k2", "k3"):
