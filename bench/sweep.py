@@ -96,6 +96,8 @@ STUDY = (
          "the best preset with the CPU presets' closed-form IK (GPU: B 5000): the IK's share of the CPU's 25k result"),
     Cell("layernorm_noise_decay_accurate", {**BEST, **ACCURATE},
          "the best preset trained with the accurate settings: issue 8's fast-mode check on the preset users train"),
+    Cell("layernorm_noise_decay_lr_decay", {**BEST, "td3.lr_final_scale": 0.1, "td3.lr_decay": RUN},
+         "the best preset with both learning rates decaying linearly to 0.1x over the run's updates (traced)"),
     Cell("layernorm_noise_decay_repeat1", {**BEST, "train.target_repeat": 1},
          "the best preset with a new target every episode (the reference repeats each 6 times)"),
 )
@@ -174,10 +176,12 @@ def _override_strings(overrides: dict) -> list[str]:
 
 
 def _resolve_run(overrides: dict, cfg) -> dict:
-    """Replaces the ``RUN`` token (of a traced cell) by the run's learned episodes, as make_config does."""
-    from jumpjax.runs.run_config import learned_episodes
+    """Replaces the ``RUN`` token (of a traced cell) by what it stands for in its field, as make_config
+    does (``run_horizon``; the learning-rate decay's with the cell's own updates per episode)."""
+    from jumpjax.runs.run_config import run_horizon
 
-    return {k: (learned_episodes(cfg) if v == RUN else v) for k, v in overrides.items()}
+    upe = overrides.get("train.updates_per_episode")
+    return {k: (run_horizon(k, cfg, upe) if v == RUN else v) for k, v in overrides.items()}
 
 
 # ---- running ------------------------------------------------------------------------------

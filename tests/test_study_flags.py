@@ -152,6 +152,65 @@ def test_reward_scale_multiplies_the_reward_of_the_critic_target_only():
     np.testing.assert_allclose(y - y1, -0.99 * batch["reward"], rtol=1e-5, atol=1e-3)  # only r moved: (0.01 - 1) r
 
 
+def expected_lr_scale(step, final, decay):
+    """Linear from 1 at update 0 to ``final`` at update ``decay``, then constant; 1 without a decay."""
+    return np.ones(np.shape(step)) if decay == 0 else 1.0 + (final - 1.0) * np.clip(np.asarray(step) / decay, 0.0, 1.0)
+
+
+def test_learning_rate_schedule():
+    step = jnp.arange(0, 3000, 13, dtype=jnp.int32)
+    assert (td3.TD3Hparams().lr_final_scale, td3.TD3Hparams().lr_decay) == (1.0, 0.0)  # the reference: constant
+    for final, decay in [(1.0, 0.0), (0.1, 0.0), (0.1, 2000.0), (0.5, 700.0), (0.0, 1.0)]:
+        hp = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), td3.TD3Hparams(lr_final_scale=final, lr_decay=decay))
+        scale = np.asarray(td3.learning_rate_scale(step, hp))
+        np.testing.assert_allclose(scale, expected_lr_scale(step, final, decay), rtol=1e-6, atol=1e-7)
+        if decay == 0:  # no decay: exactly 1, whatever lr_final_scale says
+            assert np.all(scale == 1.0)
+
+
+def test_lr_decay_scales_the_step_of_both_networks():
+    """At update s of a decay, the critic's step is the written-out step with lr x scale(s), and both
+    networks move as under the constant rates lr x scale(s); without a decay, lr_final_scale is unused."""
+    lr, final, decay, s = 1e-2, 0.1, 40.0, 29  # (s + 1) % policy_delay == 0: the actor steps too
+    state = _init(jax.random.key(0), PLAIN, OBS_DIM, ACT_DIM).replace(step=jnp.int32(s))
+    batch = _batch(8)
+    decayed, _ = _update(state, batch, jax.random.key(2), PLAIN,
+                         td3.TD3Hparams(actor_lr=lr, critic_lr=lr, lr_final_scale=final, lr_decay=decay))
+    factor = float(expected_lr_scale(s, final, decay))
+    assert np.isclose(factor, 1 - 0.9 * 29 / 40)
+    expected = reference_critic_step(state, batch, jnp.float32(lr * factor), jnp.float32(0.99))
+    for a, b in zip(jax.tree.leaves(first(decayed.critic_params)), jax.tree.leaves(expected), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    constant, _ = _update(state, batch, jax.random.key(2), PLAIN, td3.TD3Hparams(actor_lr=lr * factor, critic_lr=lr * factor))
+    for a, b in zip(jax.tree.leaves(decayed.actor_params), jax.tree.leaves(constant.actor_params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    moved = lambda new: np.abs(np.asarray(new.actor_params["params"]["Dense_0"]["kernel"])
+                               - np.asarray(state.actor_params["params"]["Dense_0"]["kernel"])).max()
+    plain, _ = _update(state, batch, jax.random.key(2), PLAIN, td3.TD3Hparams(actor_lr=lr, critic_lr=lr))
+    assert moved(decayed) < 0.5 * moved(plain)  # the actor's step shrank with the rate
+    unused, _ = _update(state, batch, jax.random.key(2), PLAIN, td3.TD3Hparams(actor_lr=lr, critic_lr=lr, lr_final_scale=0.1))
+    for a, b in zip(jax.tree.leaves(unused), jax.tree.leaves(plain), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("overrides, horizon", [
+    (["td3.lr_decay=run"], 98_720.0),  # the run's updates: one per learned episode
+    (["td3.lr_decay=run", "train.updates_per_episode=2"], 197_440.0),  # two per episode
+    (["td3.lr_decay=run", "train.updates_per_episode=0.5", "train.episodes=10001"], 4_360.0),  # floor(8,721 / 2)
+    (["td3.lr_decay=run", "td3.lr_decay=5"], 5.0),  # the last one wins
+])
+def test_lr_decay_over_the_run_counts_the_runs_updates(overrides, horizon):
+    cfg = make_config("fast", overrides)
+    assert cfg.td3_hparams.lr_decay == horizon and cfg.td3_hparams.expl_noise_decay == 0.0
+
+
+@pytest.mark.parametrize("override", ["td3.lr_decay=-1", "td3.lr_final_scale=nan", "td3.lr_final_scale=-0.5",
+                                      "td3.lr_decay=inf"])
+def test_bad_lr_schedule_is_rejected(override):
+    with pytest.raises(ValueError, match="must be a finite number >= 0"):
+        make_config("tiny", [override])
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
 def test_bad_reward_scale_is_rejected(value):
     assert make_config("tiny", ["td3.reward_scale=0.01"]).td3_hparams.reward_scale == 0.01

@@ -137,6 +137,7 @@ def test_cells_group_into_programs_by_their_static_overrides():
     changes = {"slots1000": {"train.batch_jumps": 1000}, "slots250": {"train.batch_jumps": 250},
                "closed_form": {"sim.ik": "closed_form"}, "repeat1": {"train.target_repeat": 1},
                "updates2": {"train.updates_per_episode": 2.0}, "accurate": cells["accurate"],
+               "lr_decay": {"td3.lr_final_scale": 0.1, "td3.lr_decay": sweep.RUN},
                "cylinder": {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}}
     assert sorted(n for n in cells if n.startswith("layernorm_noise_decay_")) == sorted(
         f"layernorm_noise_decay_{k}" for k in changes)
@@ -151,6 +152,22 @@ def test_cells_group_into_programs_by_their_static_overrides():
         for key, value in static.items():  # the static overrides reach the config as given
             section, name = key.split(".")
             assert getattr(getattr(cfg, section), name) == value, (cell.name, key)
+
+
+def test_run_horizons_of_traced_cells_resolve_as_make_config_does():
+    """A cell's ``run`` becomes what make_config makes of it: episodes for the exploration decay, the
+    updates of the cell's own updates_per_episode for the learning-rate decay; numbers stay."""
+    base = make_config("fast")
+    cell = {"td3.expl_noise_decay": sweep.RUN, "td3.lr_decay": sweep.RUN, "train.updates_per_episode": 2.0}
+    assert sweep._resolve_run(cell, base) == {"td3.expl_noise_decay": 98_720.0, "td3.lr_decay": 197_440.0,
+                                              "train.updates_per_episode": 2.0}
+    assert sweep._resolve_run({"td3.lr_decay": sweep.RUN, "td3.lr": 3e-4}, base) == {"td3.lr_decay": 98_720.0, "td3.lr": 3e-4}
+    for overrides in ({"td3.lr_decay": sweep.RUN}, cell):
+        made = make_config("fast", sweep._override_strings(overrides)).td3_hparams
+        resolved = sweep._resolve_run(overrides, base)
+        assert made.lr_decay == resolved["td3.lr_decay"]
+    with pytest.raises(ValueError, match="takes no 'run'"):
+        sweep._resolve_run({"td3.lr": sweep.RUN}, base)
 
 
 def test_budgets_and_bad_input():

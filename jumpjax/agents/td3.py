@@ -82,7 +82,9 @@ class TD3Hparams:
     ``bc_weight`` scales the behaviour-cloning term of the actor loss when the update gets
     demonstrations (``_actor_loss``); without them it is unused. ``reward_scale`` multiplies
     the reward in the critic's target (``td_target``), so the critic regresses rewards of that
-    scale (the reference's span 0 to about 1,600); 1 is the reference.
+    scale (the reference's span 0 to about 1,600); 1 is the reference. ``lr_decay`` > 0 scales
+    both learning rates linearly from 1 to ``lr_final_scale`` over that many updates
+    (``learning_rate_scale``), then keeps them there; 0 keeps them constant (the reference).
     """
 
     actor_lr: jax.Array | float = 1e-4
@@ -96,6 +98,8 @@ class TD3Hparams:
     expl_noise_decay: jax.Array | float = 0.0
     bc_weight: jax.Array | float = 0.0
     reward_scale: jax.Array | float = 1.0
+    lr_final_scale: jax.Array | float = 1.0
+    lr_decay: jax.Array | float = 0.0
 
 
 def _torch_linear_init(fan_in: int):
@@ -178,6 +182,13 @@ def _descend(tx, grads, opt_state, params, lr):
     direction, opt_state = tx.update(grads, opt_state, params)
     params = jax.tree.map(lambda p, d: p - lr * d, params, direction)
     return params, opt_state
+
+
+def learning_rate_scale(step: jax.Array, hp: TD3Hparams) -> jax.Array:
+    """Factor on both learning rates for the update after ``step`` updates: 1 without a decay,
+    else linear from 1 (step 0) to ``lr_final_scale`` (step ``lr_decay`` and after)."""
+    progress = jnp.clip(step / jnp.maximum(hp.lr_decay, 1.0), 0.0, 1.0)
+    return jnp.where(hp.lr_decay > 0, 1.0 + (hp.lr_final_scale - 1.0) * progress, 1.0)
 
 
 def _actor_params(key: jax.Array, cfg: TD3Config, obs_dim: int, act_dim: int) -> Params:
@@ -297,7 +308,8 @@ def _delayed_update(state: TD3State, obs, cfg: TD3Config, hp: TD3Hparams, demo=N
     actor_loss, grads = jax.value_and_grad(_actor_loss)(state.actor_params, state.critic_params, obs, cfg,
                                                         demo, hp.bc_weight)
     actor_params, actor_opt_state = _descend(
-        _actor_optimizer(), grads, state.actor_opt_state, state.actor_params, hp.actor_lr
+        _actor_optimizer(), grads, state.actor_opt_state, state.actor_params,
+        hp.actor_lr * learning_rate_scale(state.step, hp)
     )
     return state.replace(
         actor_params=actor_params,
@@ -325,7 +337,8 @@ def update(state: TD3State, batch: Batch, key, cfg: TD3Config, hp: TD3Hparams, d
     y = td_target(state, batch, key, cfg, hp, terminal)
     (critic_loss, q), grads = jax.value_and_grad(_critic_loss, has_aux=True)(state.critic_params, batch, y, cfg)
     critic_params, critic_opt_state = _descend(
-        _critic_optimizer(cfg), grads, state.critic_opt_state, state.critic_params, hp.critic_lr
+        _critic_optimizer(cfg), grads, state.critic_opt_state, state.critic_params,
+        hp.critic_lr * learning_rate_scale(state.step, hp)
     )
     state = state.replace(critic_params=critic_params, critic_opt_state=critic_opt_state)
     state = jax.lax.cond(

@@ -101,12 +101,17 @@ class RunConfig:
         scale = self.td3_hparams.reward_scale
         if isinstance(scale, (bool, str)) or not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"td3.reward_scale must be a finite number > 0, got {scale!r}")
+        for name in ("lr_final_scale", "lr_decay"):
+            value = getattr(self.td3_hparams, name)
+            if isinstance(value, (bool, str)) or not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
         if bc > 0 and not self.train.demonstrations:
             raise ValueError("td3.bc_weight > 0 clones demonstrations: set train.demonstrations=FILE "
                              "(python -m jumpjax.grl.demonstrations makes one)")
 
 
-RUN = "run"  # the value of td3.expl_noise_decay that means "over the run's learned episodes" (make_config)
+RUN = "run"  # the value of a decay's horizon that means "over the whole run" (make_config, run_horizon)
+RUN_HORIZONS = ("td3.expl_noise_decay", "td3.lr_decay")  # the fields that take RUN
 FAST_SIM = {f"sim.{name}": value for name, value in FAST_SOLVER.items()}
 # Domain randomisation of the "dr" preset, chosen a priori to span the robustness sweep of
 # eval.py --robustness (mass +-20 %, mu 0.6..0.8, gains +-20 %, delay to 5 ms, 7 Nm), not tuned on it.
@@ -304,11 +309,23 @@ def learned_episodes(cfg: RunConfig) -> float:
     return float(max(cfg.train.episodes - cfg.train.random_episodes, 1))
 
 
+def run_horizon(key: str, cfg: RunConfig, updates_per_episode: float | None = None) -> float:
+    """What ``RUN`` stands for in ``key`` (one of ``RUN_HORIZONS``): the run's learned episodes for
+    the exploration decay (counted in episodes), the updates they make for the learning-rate decay
+    (counted in updates: learned episodes x ``train.updates_per_episode``, or the value given)."""
+    if key not in RUN_HORIZONS:
+        raise ValueError(f"{key} takes no {RUN!r}; the fields that do are {RUN_HORIZONS}")
+    if key == "td3.expl_noise_decay":
+        return learned_episodes(cfg)
+    upe = cfg.train_params.updates_per_episode if updates_per_episode is None else float(updates_per_episode)
+    return float(max(math.floor(learned_episodes(cfg) * upe), 1))
+
+
 def make_config(preset: str = "paper", overrides: list[str] = (), backend: str = "cpu") -> RunConfig:
     """The preset, the backend's defaults where the preset leaves them open, then ``overrides``.
 
-    ``td3.expl_noise_decay=run`` (a preset's or an override's, whichever comes last) is resolved
-    after everything else, to the run's learned episodes, so that it follows ``train.episodes``.
+    A ``RUN_HORIZONS`` field set to ``run`` (a preset's or an override's, whichever comes last) is
+    resolved after everything else (``run_horizon``), so that it follows ``train.episodes``.
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; presets are {sorted(PRESETS)}")
@@ -318,10 +335,10 @@ def make_config(preset: str = "paper", overrides: list[str] = (), backend: str =
     for item in overrides:
         section, name, value = _split_override(item)
         items.append((f"{section}.{name}", value))
-    decay = [v for k, v in items if k == "td3.expl_noise_decay"]
-    over_run = bool(decay) and isinstance(decay[-1], str) and decay[-1].lower() == RUN
-    cfg = apply_overrides(RunConfig(), {k: v for k, v in items if not (over_run and k == "td3.expl_noise_decay")})
-    return apply_overrides(cfg, {"td3.expl_noise_decay": learned_episodes(cfg)}) if over_run else cfg
+    last = dict(items)
+    over_run = [k for k in RUN_HORIZONS if isinstance(last.get(k), str) and last[k].lower() == RUN]
+    cfg = apply_overrides(RunConfig(), {k: v for k, v in last.items() if k not in over_run})
+    return apply_overrides(cfg, {k: run_horizon(k, cfg) for k in over_run}) if over_run else cfg
 
 
 _ATTRS = {"train": TrainConfig, "train_params": TrainParams, "td3": TD3Config, "td3_hparams": TD3Hparams,
