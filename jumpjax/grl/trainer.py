@@ -62,11 +62,12 @@ def make_hparams(cfg: RunConfig) -> Hparams:
         value = getattr(h, name)
         if not (np.isfinite(value) and value >= 0):
             raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
-    as_array = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float32), tree)
-    tp, real = cfg.train_params, lambda x: jnp.asarray(x, dtype=jnp.result_type(float))
+    # host arrays: jnp.asarray would compile a conversion program per dtype at start-up
+    as_array = lambda tree: jax.tree.map(lambda x: np.asarray(x, dtype=np.float32), tree)
+    tp, real = cfg.train_params, lambda x: np.asarray(x, dtype=jnp.result_type(float))
     train = TrainParams(target_r_max=real(tp.target_r_max), target_z_range=tuple(real(z) for z in tp.target_z_range),
                         updates_per_episode=real(tp.updates_per_episode))
-    return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast(), train=train)
+    return Hparams(td3=as_array(cfg.td3_hparams), sim=cfg.sim_params.cast(xp=np), train=train)
 
 
 def _example_transition(cfg: RunConfig):

@@ -109,7 +109,8 @@ class Simulator:
         self._nominal_fields = {f: getattr(self.model, f) for f in perturbation_mod.MODEL_FIELDS}
         self._links = perturbation_mod.body_links(self.monopod.model)
         # before release the leg holds q0 with the freeze PD: a delayed actuator still applies that
-        self._queue0 = jnp.tile(jnp.asarray(self.monopod.initial_data.ctrl, self.dtype), (perturbation_mod.MAX_DELAY, 1))
+        # (a host array: made with jnp, it would compile three small programs at start-up)
+        self._queue0 = np.tile(np.asarray(self.monopod.initial_data.ctrl, self.dtype), (perturbation_mod.MAX_DELAY, 1))
 
     def _precision(self):
         """``SimConfig.float64`` decides the simulator's precision: a float32 simulator is traced
