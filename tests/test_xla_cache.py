@@ -60,3 +60,32 @@ def test_an_explicit_other_directory_or_none_switches_the_process(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     in_a, in_b, after_none = (line.split() for line in out.stdout.splitlines())
     assert in_a == ["1", "0"] and in_b == ["1", "1"] and after_none == ["1", "1"], out.stdout
+
+
+NOISY = """
+import os, sys
+from jumpjax.runs import xla_cache
+xla_cache.quiet_native_noise(("harmless noise",))
+os.write(2, b"harmless noise from C++\\n")
+os.write(2, b"F parse_flags_from_env.cc] Unknown flag in XLA_FLAGS: --xla_bogus\\n")
+print("python's own stderr", file=sys.stderr, flush=True)
+os._exit(3)  # what XLA's fatal flag error does: the process ends without running Python's exit
+"""
+
+
+def test_native_noise_is_filtered_and_a_native_exit_still_shows_its_last_line():
+    """The filter drops exactly its patterns' lines from fd 2, keeps Python's stderr, and forwards a
+    native line written just before ``_exit`` (its reader is a process that outlives this one)."""
+    run = subprocess.run([sys.executable, "-c", NOISY], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert run.returncode == 3
+    assert "Unknown flag in XLA_FLAGS: --xla_bogus" in run.stderr and "python's own stderr" in run.stderr
+    assert "harmless noise" not in run.stderr
+
+
+def test_train_py_with_an_unknown_xla_flag_says_so(tmp_path):
+    env = dict(os.environ, XLA_FLAGS="--xla_no_such_flag_at_all=1", JAX_PLATFORMS="cpu")
+    run = subprocess.run([sys.executable, "train.py", "--preset", "tiny", "--cache-dir", "none", "--no-progress",
+                          "--run-dir", str(tmp_path / "run")],
+                         capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    assert run.returncode != 0
+    assert "Unknown flag in XLA_FLAGS: --xla_no_such_flag_at_all=1" in run.stderr

@@ -49,15 +49,26 @@ def enable(path: str | None = None) -> str | None:
 NATIVE_NOISE = ("cpu_aot_loader.cc", "Assume version compatibility. PjRt-IFRT does not track XLA executable versions")
 
 
+# The filter's own process: it copies its stdin (the pipe behind fd 2) to its stdout (the original
+# stderr), line by line, but for the lines that contain one of its arguments.
+_FORWARDER = ("import os, sys\n"
+              "patterns = [p.encode() for p in sys.argv[1:]]\n"
+              "for line in sys.stdin.buffer:\n"
+              "    if not any(p in line for p in patterns):\n"
+              "        os.write(1, line)\n")
+
+
 def quiet_native_noise(patterns=NATIVE_NOISE) -> None:
     """Filters the C++ log lines matching ``patterns`` out of file descriptor 2.
 
     Python's ``sys.stderr`` keeps writing to the original stream directly (tracebacks never pass
-    through the filter); only native writes to fd 2 (XLA, absl) go through a pipe whose reader
-    thread forwards every other line. Call it before JAX starts its backend. No-op off POSIX.
+    through the filter); only native writes to fd 2 (XLA, absl) go through a pipe. Its reader is a
+    small process, not a thread: it drains the pipe after this process ends, so that the last words
+    of a native exit (XLA's "Unknown flag in XLA_FLAGS", then ``_exit(1)``; a crash) still reach
+    the terminal. Call it before JAX starts its backend. No-op off POSIX.
     """
+    import subprocess
     import sys
-    import threading
 
     if os.name != "posix" or getattr(quiet_native_noise, "_on", False) or sys.stderr is not sys.__stderr__:
         return  # off POSIX, already on, or stderr redirected in-process (pytest's capture, a notebook)
@@ -65,14 +76,10 @@ def quiet_native_noise(patterns=NATIVE_NOISE) -> None:
     sys.stderr.flush()
     sys.stderr = os.fdopen(os.dup(original), "w", buffering=1, errors="backslashreplace")
     read, write = os.pipe()
+    quiet_native_noise._forwarder = subprocess.Popen(  # noqa: SLF001 - kept so that it is not collected
+        [sys.executable, "-I", "-S", "-c", _FORWARDER, *patterns], stdin=read, stdout=original)
+    os.close(read)
+    os.close(original)
     os.dup2(write, 2)
     os.close(write)
-
-    def forward():
-        with os.fdopen(read, "rb") as lines:
-            for line in lines:
-                if not any(p.encode() in line for p in patterns):
-                    os.write(original, line)
-
-    threading.Thread(target=forward, daemon=True, name="quiet-native-noise").start()
     quiet_native_noise._on = True
