@@ -98,6 +98,8 @@ STUDY = (
          "the best preset trained with the accurate settings: issue 8's fast-mode check on the preset users train"),
     Cell("layernorm_noise_decay_lr_decay", {**BEST, "td3.lr_final_scale": 0.1, "td3.lr_decay": RUN},
          "the best preset with both learning rates decaying linearly to 0.1x over the run's updates (traced)"),
+    Cell("layernorm_noise_decay_batch1024", {**BEST, "td3.batch_size": 1024},
+         "the best preset with 1024 transitions per update (256 in the reference): a less noisy gradient"),
     Cell("layernorm_noise_decay_repeat1", {**BEST, "train.target_repeat": 1},
          "the best preset with a new target every episode (the reference repeats each 6 times)"),
 )

@@ -343,7 +343,8 @@ class Experiment:
         writer thread, which writes the checkpoints and the log rows). ``init_s`` is the initial (or
         restored) state where it adds to the wall clock: a fresh state is built in a thread while the
         programs compile, so ``init_s`` is only the wait for it after them (``init_total_s`` its own
-        time); ``log_s`` is the loggers' set-up and closing and the handing over of rows.
+        time); ``log_s`` is the handing over of rows and the loggers' closing (they are set up in the
+        writer thread).
 
         Every chunk's ``LogRow`` goes to ``loggers`` (default: CSV, TensorBoard, the progress line),
         called in order by one writer thread; all have run when ``train`` returns, and a logger's
@@ -378,18 +379,20 @@ class Experiment:
         snapshots = []
         t_log = time.perf_counter()
         bar = run_logs.ProgressLogger(end, start, progress)
-        loggers = [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start), bar] \
-            if loggers is None else loggers
-        log_s = time.perf_counter() - t_log
         bar.write(f"compiled in {compile_s:.1f} s ({len(self.agents)} agent(s), {jax.device_count()} device(s))")
         episodes, train_s, eval_s, save_s, last_eval = start, 0.0, 0.0, 0.0, None
         # checkpoints and log rows are written by one thread, in order, while the next chunks train:
         # the device does not wait for the host's files (nor the loop for a GIL that a background
-        # compile holds)
+        # compile holds). The default loggers are made there too, first (tensorboardX's import and
+        # its event files), while the first chunk trains.
         writer, written = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-writer"), []
+        made = writer.submit(lambda: [run_logs.CsvLogger(self.run, start), run_logs.TensorBoardLogger(self.run, start),
+                                      bar] if loggers is None else loggers)
+        written.append(made)
+        log_s = time.perf_counter() - t_log
 
         def log_row(row):
-            written.append(writer.submit(lambda: [log(row) for log in loggers]))
+            written.append(writer.submit(lambda: [log(row) for log in made.result()]))
         try:
             for boundary in (b for b in tc.boundaries(start) if b <= end):
                 t = time.perf_counter()
@@ -434,7 +437,7 @@ class Experiment:
             writer.shutdown(wait=True)  # every checkpoint and row on disk before train returns (or raises)
             save_s += time.perf_counter() - t_save
             t_log = time.perf_counter()
-            for log in loggers:
+            for log in made.result() if made.exception() is None else []:
                 log.close()
             bar.close()
             log_s += time.perf_counter() - t_log
