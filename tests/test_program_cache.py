@@ -134,3 +134,48 @@ def test_a_program_that_cannot_be_stored_still_runs(tmp_path, monkeypatch):
             program, loaded = program_cache.load_or_compile("small", "k", _fn, _args())
         assert not loaded and os.listdir(where) == []
     _check(program(*_args()))
+
+
+def _state_like():
+    return dict(params=(jnp.zeros((3, 4), jnp.float32), jnp.zeros((), jnp.int32)), buffer=jnp.zeros((7,), jnp.float64))
+
+
+def _as_shapes(tree):
+    return jax.tree.structure(tree), [(tuple(x.shape), str(x.dtype)) for x in jax.tree.leaves(tree)]
+
+
+def test_shapes_are_traced_once_then_read_back(tmp_path):
+    """``shapes``: with the cache off, the trace's shapes; on, a miss traces and stores, a hit reads
+    the same tree, shapes and dtypes back without tracing; ``forget`` drops the entry."""
+    calls = []
+
+    def trace():
+        calls.append(1)
+        return jax.eval_shape(_state_like)
+
+    off, loaded = program_cache.shapes("state", "k", trace)
+    assert not loaded and _as_shapes(off) == _as_shapes(_state_like()) and len(calls) == 1
+    with program_cache.enabled(str(tmp_path)) as where:
+        first, loaded = program_cache.shapes("state", "k", trace)
+        assert not loaded and len(calls) == 2 and len(os.listdir(where)) == 1
+        again, loaded = program_cache.shapes("state", "k", trace)
+        assert loaded and len(calls) == 2
+        assert _as_shapes(again) == _as_shapes(first) == _as_shapes(_state_like())
+        assert all(isinstance(x, jax.ShapeDtypeStruct) for x in jax.tree.leaves(again))
+        _, loaded = program_cache.shapes("state", "other key", trace)
+        assert not loaded and len(calls) == 3
+        program_cache.forget("state", "k")
+        _, loaded = program_cache.shapes("state", "k", trace)
+        assert not loaded and len(calls) == 4
+
+
+def test_an_unreadable_shapes_entry_is_traced_again(tmp_path):
+    with program_cache.enabled(str(tmp_path)):
+        program_cache.shapes("state", "k", lambda: jax.eval_shape(_state_like))
+        path = program_cache.entry_path("state", "k")
+        with open(path, "wb") as f:
+            f.write(b"not a pickle")
+        with pytest.warns(UserWarning, match="could not load"):
+            shapes, loaded = program_cache.shapes("state", "k", lambda: jax.eval_shape(_state_like))
+        assert not loaded and _as_shapes(shapes) == _as_shapes(_state_like())
+        assert program_cache.shapes("state", "k", lambda: 1 / 0)[1]  # stored again, and read back

@@ -4,6 +4,7 @@ import collections
 import csv
 import json
 import os
+import pickle
 import subprocess
 import sys
 import threading
@@ -391,6 +392,42 @@ def test_a_run_resumed_on_a_chunk_loaded_from_the_program_cache_is_bit_identical
     rows = lambda e: [r.split(",")[:1] + r.split(",")[2:] for r in  # every column but the wall clock
                       open(os.path.join(e.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()]
     assert rows(resumed) == rows(straight)
+
+
+@pytest.mark.filterwarnings("ignore:program cache. cannot export")  # the stale entry's chunk, below
+def test_a_fresh_run_on_the_cached_shapes_of_its_state_is_bit_identical(tmp_path, full_run):
+    """A warm run reads the initial state's shapes from the program cache (``program_cache.shapes``)
+    and traces the state in its thread: it trains the same bits as a run that traced it first. A
+    cached entry that the programs cannot take is removed, with a clear error."""
+    with program_cache.enabled(str(tmp_path / "programs")) as where:
+        first, _ = _run(tmp_path, "first")  # stores the shapes
+        assert any(name.startswith("state-") for name in os.listdir(where))
+        calls = []
+        real = program_cache.shapes
+        def spy(*args):
+            out = real(*args)
+            calls.append(out[1])
+            return out
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(program_cache, "shapes", spy)
+            warm, result = _run(tmp_path, "warm")
+        assert calls == [True] and result["init_total_s"] > 0
+        straight, _ = full_run
+        for a, b in zip(_params(straight.state), _params(warm.state), strict=True):
+            np.testing.assert_array_equal(a, b)
+        rows = lambda e: [r.split(",")[:1] + r.split(",")[2:] for r in
+                          open(os.path.join(e.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()]
+        assert rows(warm) == rows(straight) == rows(first)
+        # a stale entry (one leaf fewer than the state has) fails the programs' compile: removed, said
+        path = program_cache.entry_path("state", warm._state_key(warm._keys()))
+        tree, leaves = pickle.load(open(path, "rb"))
+        shapes = jax.tree.unflatten(tree, [jax.ShapeDtypeStruct(s, d) for s, d in leaves])
+        shapes = shapes.replace(episodes=None)
+        tree = jax.tree.structure(shapes)
+        pickle.dump((tree, [(x.shape, x.dtype.name) for x in jax.tree.leaves(shapes)]), open(path, "wb"))
+        with pytest.raises(RuntimeError, match="shapes of the initial state are not the state's: the entry is removed"):
+            _run(tmp_path, "stale")
+        assert not os.path.exists(path)
 
 
 def test_one_compiled_program_per_configuration_and_process(tmp_path):

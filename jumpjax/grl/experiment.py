@@ -123,6 +123,14 @@ def quick_compile_options(backend: str) -> dict | None:
 _device_copy = jax.jit(lambda tree: jax.tree.map(jnp.copy, tree))
 
 
+_STALE_SHAPES = ("the program cache's shapes of the initial state are not the state's: the entry is removed; "
+                 "run again (or with --cache-dir none)")
+
+
+def _shapes_of(tree):
+    return jax.tree.structure(tree), [(tuple(x.shape), str(x.dtype)) for x in jax.tree.leaves(tree)]
+
+
 def _stack(trees):
     """Stacks the agents' trees on the host (jnp.stack would compile one program per leaf shape)."""
     return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
@@ -197,6 +205,12 @@ class Experiment:
     def _init_lowered(self, keys):
         """The initial state's program, traced and lowered (``.out_info``: the state's shapes)."""
         return jax.jit(self._init).lower(keys)
+
+    def _state_key(self, keys) -> tuple:
+        """What the initial state's shapes depend on (``program_cache.shapes``): the whole
+        configuration, the agents' keys and the precision flag."""
+        return (json.dumps(to_dict(self.cfg), sort_keys=True), np.shape(keys), bool(jax.config.jax_enable_x64),
+                jax.default_backend())
 
     def _built(self, lowered, keys):
         """The state that ``lowered`` (``_init_lowered(keys)``) computes: compiled, run, placed."""
@@ -356,19 +370,33 @@ class Experiment:
         t, building = time.perf_counter(), None
         if resume:  # restored first: a checkpoint that does not fit fails before any compile
             state = jax.block_until_ready(self.restore(start))
-        else:  # traced here once, then compiled and run in a thread while the run's programs compile from its shapes
+        else:  # built in a thread while the run's programs compile from its shapes (traced here once, or
+            # on a warm run read from the program cache, and then traced in the thread)
             keys = self._keys()
-            lowered = self._init_lowered(keys)
+            lowered = {}
+            trace = lambda: lowered.setdefault("init", self._init_lowered(keys)).out_info
+            state_key = self._state_key(keys)
+            shapes, shapes_loaded = program_cache.shapes("state", state_key, trace)
+            build = lambda: jax.block_until_ready(self._built(lowered.get("init") or self._init_lowered(keys), keys))
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
-            building = pool.submit(lambda: (jax.block_until_ready(self._built(lowered, keys)), time.perf_counter()))
+            building = pool.submit(lambda: (build(), time.perf_counter()))
             pool.shutdown(wait=False)
         restored_s = time.perf_counter() - t
         t_compile = time.perf_counter()
-        chunk, evaluate = self._programs(state if building is None else self._abstract_state(lowered.out_info))
+        try:
+            chunk, evaluate = self._programs(state if building is None else self._abstract_state(shapes))
+        except Exception as err:
+            if building is not None and shapes_loaded:  # the programs could not take the cached shapes
+                program_cache.forget("state", state_key)
+                raise RuntimeError(_STALE_SHAPES) from err
+            raise
         compile_s = time.perf_counter() - t_compile
         t_wait = time.perf_counter()
         if building is not None:
             state, built_at = building.result()
+            if shapes_loaded and _shapes_of(state) != _shapes_of(shapes):
+                program_cache.forget("state", state_key)
+                raise RuntimeError(_STALE_SHAPES)
         init_s = restored_s + time.perf_counter() - t_wait  # the wall clock the state added
         init_total_s = restored_s if building is None else built_at - t
         milestones = set(self._milestone_steps())

@@ -16,7 +16,8 @@ traces, exports and stores it, then compiles the exported module, so that the fi
 later run execute the same program. An entry that cannot be read is reported, removed and traced
 again; a program that cannot be exported is compiled as ``jax.jit`` would.
 
-Only the chunk uses it. On XLA:CPU (jaxlib 0.9.2) a process that loaded *two* programs this way
+Only the chunk's program is kept. The initial state's *shapes* are kept too (``shapes``), so that a
+warm run compiles the chunk for them while the state itself is traced and built in a thread. On XLA:CPU (jaxlib 0.9.2) a process that loaded *two* programs this way
 (the chunk and an evaluation) crashed at their first call, in either order, while one loaded
 program beside traced ones runs correctly (BENCHMARKS.md, "A cache of the chunk's traced program").
 Code that changes what is traced without changing any of the above (a test that monkeypatches a
@@ -159,6 +160,35 @@ class _Program:
 
     def __call__(self, *args):
         return jax.tree.unflatten(self._out_tree, self._compiled(*jax.tree.leaves(args)))
+
+
+def shapes(name: str, key, trace):
+    """The shapes and dtypes (a pytree of ``jax.ShapeDtypeStruct``) of a program's output, from
+    the cache when it holds them; else ``trace()`` (such a pytree, or anything with ``shape`` and
+    ``dtype`` leaves), stored. Returns ``(shapes, loaded)``; with the cache off, ``trace()``."""
+    path = entry_path(name, key)
+    if path is not None and os.path.exists(path):
+        try:
+            with open(path, "rb") as f:
+                tree, leaves = pickle.load(f)
+            os.utime(path)  # recently used
+            return jax.tree.unflatten(tree, [jax.ShapeDtypeStruct(s, d) for s, d in leaves]), True
+        except Exception as err:  # noqa: BLE001 - any unreadable entry is traced again
+            warnings.warn(f"program cache: could not load {path} ({type(err).__name__}: {err}); tracing it again",
+                          stacklevel=2)
+            _remove(path)
+    leaves, tree = jax.tree.flatten(trace())
+    out = [jax.ShapeDtypeStruct(tuple(x.shape), x.dtype) for x in leaves]
+    if path is not None:
+        _store(path, lambda: (tree, [(x.shape, x.dtype.name) for x in out]))
+    return jax.tree.unflatten(tree, out), False
+
+
+def forget(name: str, key) -> None:
+    """Drops the entry of ``name`` and ``key`` (one that proved wrong)."""
+    path = entry_path(name, key)
+    if path is not None:
+        _remove(path)
 
 
 def _export(fn, in_tree, specs):
