@@ -377,7 +377,8 @@ class Experiment:
             trace = lambda: lowered.setdefault("init", self._init_lowered(keys)).out_info
             state_key = self._state_key(keys)
             shapes, shapes_loaded = program_cache.shapes("state", state_key, trace)
-            build = lambda: jax.block_until_ready(self._built(lowered.get("init") or self._init_lowered(keys), keys))
+            build = lambda: jax.block_until_ready(
+                self._built(lowered["init"] if "init" in lowered else self._init_lowered(keys), keys))
             pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
             building = pool.submit(lambda: (build(), time.perf_counter()))
             pool.shutdown(wait=False)

@@ -17,9 +17,10 @@ later run execute the same program. An entry that cannot be read is reported, re
 again; a program that cannot be exported is compiled as ``jax.jit`` would.
 
 Only the chunk's program is kept. The initial state's *shapes* are kept too (``shapes``), so that a
-warm run compiles the chunk for them while the state itself is traced and built in a thread. On XLA:CPU (jaxlib 0.9.2) a process that loaded *two* programs this way
-(the chunk and an evaluation) crashed at their first call, in either order, while one loaded
-program beside traced ones runs correctly (BENCHMARKS.md, "A cache of the chunk's traced program").
+warm run compiles the chunk for them while the state itself is traced and built in a thread. On
+XLA:CPU (jaxlib 0.9.2) a process that loaded *two* programs this way (the chunk and an evaluation)
+crashed at their first call, in either order, while one loaded program beside traced ones runs
+correctly (BENCHMARKS.md, "A cache of the chunk's traced program").
 Code that changes what is traced without changing any of the above (a test that monkeypatches a
 module constant, a script that edits the library at run time) must not use it, so it is off unless
 a caller turns it on for a block: ``train.py`` does, in ``<XLA cache>/programs``.
