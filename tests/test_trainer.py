@@ -394,7 +394,6 @@ def test_a_run_resumed_on_a_chunk_loaded_from_the_program_cache_is_bit_identical
     assert rows(resumed) == rows(straight)
 
 
-@pytest.mark.filterwarnings("ignore:program cache. cannot export")  # the stale entry's chunk, below
 def test_a_fresh_run_on_the_cached_shapes_of_its_state_is_bit_identical(tmp_path, full_run):
     """A warm run reads the initial state's shapes from the program cache (``program_cache.shapes``)
     and traces the state in its thread: it trains the same bits as a run that traced it first. A
@@ -418,15 +417,26 @@ def test_a_fresh_run_on_the_cached_shapes_of_its_state_is_bit_identical(tmp_path
         rows = lambda e: [r.split(",")[:1] + r.split(",")[2:] for r in
                           open(os.path.join(e.run_dir, "agent_000", "metrics.csv")).read().strip().splitlines()]
         assert rows(warm) == rows(straight) == rows(first)
-        # a stale entry (one leaf fewer than the state has) fails the programs' compile: removed, said
+        # a stale entry is removed, with a clear error, when the programs cannot take its shapes...
         path = program_cache.entry_path("state", warm._state_key(warm._keys()))
-        tree, leaves = pickle.load(open(path, "rb"))
-        shapes = jax.tree.unflatten(tree, [jax.ShapeDtypeStruct(s, d) for s, d in leaves])
-        shapes = shapes.replace(episodes=None)
-        tree = jax.tree.structure(shapes)
-        pickle.dump((tree, [(x.shape, x.dtype.name) for x in jax.tree.leaves(shapes)]), open(path, "wb"))
-        with pytest.raises(RuntimeError, match="shapes of the initial state are not the state's: the entry is removed"):
-            _run(tmp_path, "stale")
+        real_programs = Experiment._programs
+
+        def cannot_take(self, state):
+            raise TypeError("the programs' inputs are not these")
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(Experiment, "_programs", cannot_take)
+            with pytest.raises(RuntimeError, match="shapes of the initial state are not the state's: the entry is removed"):
+                _run(tmp_path, "stale")
+        assert not os.path.exists(path)
+        # ...and when the state built does not have them (here the programs get the true shapes)
+        true = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), warm.state)
+        program_cache.shapes("state", warm._state_key(warm._keys()),
+                             lambda: true.replace(episodes=jax.ShapeDtypeStruct(true.episodes.shape, jnp.float32)))
+        assert os.path.exists(path)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(Experiment, "_programs", lambda self, state: real_programs(self, self._abstract_state(true)))
+            with pytest.raises(RuntimeError, match="shapes of the initial state are not the state's: the entry is removed"):
+                _run(tmp_path, "stale2")
         assert not os.path.exists(path)
 
 
