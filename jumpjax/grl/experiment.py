@@ -212,6 +212,31 @@ class Experiment:
         return (json.dumps(to_dict(self.cfg), sort_keys=True), np.shape(keys), bool(jax.config.jax_enable_x64),
                 jax.default_backend())
 
+    def _state_beside(self, keys):
+        """(the fresh state's shapes, whether they came from the program cache, a future of (the
+        state, when it was built)). The state is compiled and run in a thread; its program is traced
+        here, for its shapes, or on a warm run in that thread, the shapes read from the cache."""
+        lowered = {}
+
+        def trace():
+            lowered["init"] = self._init_lowered(keys)
+            return lowered["init"].out_info
+
+        def build():
+            program = lowered["init"] if "init" in lowered else self._init_lowered(keys)
+            return jax.block_until_ready(self._built(program, keys)), time.perf_counter()
+
+        shapes, loaded = program_cache.shapes("state", self._state_key(keys), trace)
+        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
+        building = pool.submit(build)
+        pool.shutdown(wait=False)
+        return shapes, loaded, building
+
+    def _stale_shapes(self, keys) -> RuntimeError:
+        """Removes the program cache's entry of the state's shapes (they proved wrong); the error to raise."""
+        program_cache.forget("state", self._state_key(keys))
+        return RuntimeError(_STALE_SHAPES)
+
     def _built(self, lowered, keys):
         """The state that ``lowered`` (``_init_lowered(keys)``) computes: compiled, run, placed."""
         return self._place(lowered.compile(quick_compile_options(jax.default_backend()))(keys))
@@ -370,34 +395,23 @@ class Experiment:
         t, building = time.perf_counter(), None
         if resume:  # restored first: a checkpoint that does not fit fails before any compile
             state = jax.block_until_ready(self.restore(start))
-        else:  # built in a thread while the run's programs compile from its shapes (traced here once, or
-            # on a warm run read from the program cache, and then traced in the thread)
+        else:  # built in a thread while the run's programs compile from its shapes
             keys = self._keys()
-            lowered = {}
-            trace = lambda: lowered.setdefault("init", self._init_lowered(keys)).out_info
-            state_key = self._state_key(keys)
-            shapes, shapes_loaded = program_cache.shapes("state", state_key, trace)
-            build = lambda: jax.block_until_ready(
-                self._built(lowered["init"] if "init" in lowered else self._init_lowered(keys), keys))
-            pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="jumpjax-init")
-            building = pool.submit(lambda: (build(), time.perf_counter()))
-            pool.shutdown(wait=False)
+            shapes, shapes_loaded, building = self._state_beside(keys)
         restored_s = time.perf_counter() - t
         t_compile = time.perf_counter()
         try:
             chunk, evaluate = self._programs(state if building is None else self._abstract_state(shapes))
         except Exception as err:
             if building is not None and shapes_loaded:  # the programs could not take the cached shapes
-                program_cache.forget("state", state_key)
-                raise RuntimeError(_STALE_SHAPES) from err
+                raise self._stale_shapes(keys) from err
             raise
         compile_s = time.perf_counter() - t_compile
         t_wait = time.perf_counter()
         if building is not None:
             state, built_at = building.result()
             if shapes_loaded and _shapes_of(state) != _shapes_of(shapes):
-                program_cache.forget("state", state_key)
-                raise RuntimeError(_STALE_SHAPES)
+                raise self._stale_shapes(keys)
         init_s = restored_s + time.perf_counter() - t_wait  # the wall clock the state added
         init_total_s = restored_s if building is None else built_at - t
         milestones = set(self._milestone_steps())
