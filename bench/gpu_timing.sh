@@ -6,6 +6,7 @@
 #   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
 #               XLA cache folder (cold), then again with the same folder (warm); wall clock of each
 #               process from the shell, plus train.py's own compile / training split (result.json);
+#               WARM_RUNS=n makes n warm runs (default 1), then a bare interpreter's start and exit;
 #               PROFILE=1 adds a third, warm run under cProfile (profile_cumulative.txt).
 #   flags_ab    one cold `train.py --preset $PRESET` per entry of $FLAG_SETS ('|'-separated XLA_FLAGS
 #               values, default '--xla_gpu_autotune_level=0'), each with a new cache folder: what the
@@ -39,6 +40,11 @@ case ",$parts," in *,cold_warm,*)
   echo "| $preset, 1 seed, the preset's episodes | process wall | |" >> "$table"
   timed cold $train --run-dir /tmp/t_cold --cache-dir /tmp/xla-timing
   timed warm $train --run-dir /tmp/t_warm --cache-dir /tmp/xla-timing
+  for i in $(seq 2 "${WARM_RUNS:-1}"); do  # more warm runs: their spread on one machine
+    timed "warm$i" $train --run-dir "/tmp/t_warm$i" --cache-dir /tmp/xla-timing
+    cp "/tmp/t_warm$i/result.json" "$out/result_warm$i.json" 2>/dev/null
+  done
+  timed python_start python3 -c "import argparse, json, os, sys, time"  # the interpreter's own start and exit
   if [ -n "${PROFILE:-}" ]; then  # a third run, warm, under cProfile: where the host's wall clock goes
     timed profiled python3 -m cProfile -o "$out/profile.out" train.py --preset "$preset" --no-progress \
       --run-dir /tmp/t_prof --cache-dir /tmp/xla-timing

@@ -100,6 +100,8 @@ STUDY = (
          "the best preset with both learning rates decaying linearly to 0.1x over the run's updates (traced)"),
     Cell("layernorm_noise_decay_batch1024", {**BEST, "td3.batch_size": 1024},
          "the best preset with 1024 transitions per update (256 in the reference): a less noisy gradient"),
+    Cell("layernorm_noise_decay_twin", {**BEST, "td3.critic": "twin"},
+         "the best preset with the clipped double-Q critic: the CPU study's open question (does it pay at 100k?)"),
     Cell("layernorm_noise_decay_repeat1", {**BEST, "train.target_repeat": 1},
          "the best preset with a new target every episode (the reference repeats each 6 times)"),
 )
