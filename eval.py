@@ -276,4 +276,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    from jumpjax.runs.process_exit import exit_now  # after main (its start-up is timed), which imports jumpjax
+
+    exit_now(code)  # without the interpreter's teardown (about 1 s after a GPU run)

@@ -176,4 +176,7 @@ def time_line(wall_s: float, setup_s: float, result: dict) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    from jumpjax.runs.process_exit import exit_now  # after main (its start-up is timed), which imports jumpjax
+
+    exit_now(code)  # without the interpreter's teardown (about 1 s after a GPU run)
