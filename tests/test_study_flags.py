@@ -267,8 +267,8 @@ def test_decaying_noise_changes_only_the_noise_of_learned_episodes():
 
 @pytest.mark.parametrize("override", ["td3.expl_noise_decay=-1", "td3.expl_noise_final=nan", "td3.expl_noise=-0.1"])
 def test_bad_noise_schedule_is_rejected(override):
-    with pytest.raises(ValueError, match="must be a finite number >= 0"):
-        trainer.make_hparams(make_config("tiny", [override]))
+    with pytest.raises(ValueError, match=f"td3.{override.split('=')[0][4:]} must be a finite number >= 0"):
+        make_config("tiny", [override])  # with the configuration, before any run directory exists
 
 
 # ---- deterministic GPU ops ------------------------------------------------------------------

@@ -57,11 +57,6 @@ class AgentState:
 
 
 def make_hparams(cfg: RunConfig) -> Hparams:
-    h = cfg.td3_hparams
-    for name in ("expl_noise", "expl_noise_final", "expl_noise_decay"):
-        value = getattr(h, name)
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
     # host arrays: jnp.asarray would compile a conversion program per dtype at start-up
     as_array = lambda tree: jax.tree.map(lambda x: np.asarray(x, dtype=np.float32), tree)
     tp, real = cfg.train_params, lambda x: np.asarray(x, dtype=jnp.result_type(float))

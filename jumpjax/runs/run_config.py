@@ -101,7 +101,7 @@ class RunConfig:
         scale = self.td3_hparams.reward_scale
         if isinstance(scale, (bool, str)) or not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"td3.reward_scale must be a finite number > 0, got {scale!r}")
-        for name in ("lr_final_scale", "lr_decay"):
+        for name in ("expl_noise", "expl_noise_final", "expl_noise_decay", "lr_final_scale", "lr_decay"):
             value = getattr(self.td3_hparams, name)
             if isinstance(value, (bool, str)) or not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
