@@ -3,9 +3,10 @@
 When ``train.py`` or ``eval.py`` returns from ``main``, every file it wrote is closed and every
 thread it started has ended. What is left at exit is teardown: JAX's exit hook drops its caches
 and backends, then the interpreter destroys its modules' objects and, under them, XLA's clients,
-compiled programs and device buffers, one by one. On 2 CPU cores that took 0.5-1.0 s after a tiny
-run, and about 1.3 s on an H100 after a 100k-episode one: time the user waits for nothing, since
-the operating system frees all of it at once when the process ends.
+compiled programs and device buffers, one by one. On 2 CPU cores that took 0.6-0.9 s after a tiny
+run, and 1.3-2.5 s on H100s and H200s after a 100k-episode one (0.5-0.6 s with ``exit_now``,
+BENCHMARKS.md): time the user waits for nothing, since the operating system frees all of it at
+once when the process ends.
 """
 
 from __future__ import annotations
