@@ -95,17 +95,14 @@ class RunConfig:
 
     def __post_init__(self):
         self.train_params.check()
-        bc = self.td3_hparams.bc_weight
-        if isinstance(bc, (bool, str)) or not (math.isfinite(bc) and bc >= 0):
-            raise ValueError(f"td3.bc_weight must be a finite number >= 0, got {bc!r}")
-        scale = self.td3_hparams.reward_scale
-        if isinstance(scale, (bool, str)) or not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"td3.reward_scale must be a finite number > 0, got {scale!r}")
-        for name in ("expl_noise", "expl_noise_final", "expl_noise_decay", "lr_final_scale", "lr_decay"):
+        for name in ("bc_weight", "expl_noise", "expl_noise_final", "expl_noise_decay", "lr_final_scale", "lr_decay"):
             value = getattr(self.td3_hparams, name)
             if isinstance(value, (bool, str)) or not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
-        if bc > 0 and not self.train.demonstrations:
+        scale = self.td3_hparams.reward_scale
+        if isinstance(scale, (bool, str)) or not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"td3.reward_scale must be a finite number > 0, got {scale!r}")
+        if self.td3_hparams.bc_weight > 0 and not self.train.demonstrations:
             raise ValueError("td3.bc_weight > 0 clones demonstrations: set train.demonstrations=FILE "
                              "(python -m jumpjax.grl.demonstrations makes one)")
 
