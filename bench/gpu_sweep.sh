@@ -25,6 +25,7 @@
 # comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it.
 set -u
 out=${OUT:-/tmp/out}/study; study=/tmp/study; mkdir -p "$out" "$study"
+rm -f "$study/.sweep_done"  # a machine kept warm keeps /tmp: an earlier call's mark would stop the MuJoCo C watcher at once
 end=$(( $(date +%s) + ${DEADLINE_S:-530} ))
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices()[0].device_kind)" 2>&1 \
   | grep --line-buffered -v -i warp | tee "$out/versions.txt"
@@ -32,7 +33,7 @@ sweep() { python3 bench/sweep.py run --study "$study" --deadline-s $(( end - $(d
 mujoco_c() {  # evaluate every finished program in MuJoCo C once, in the background, until the deadline
   while :; do
     for r in "$study"/*/result.json; do
-      d=$(dirname "$r"); [ -e "$r" ] && [ ! -e "$d/.c_started" ] || continue
+      d=$(dirname "$r"); [ -e "$r" ] && [ ! -e "$d/.c_started" ] && [ $(( end - $(date +%s) )) -ge 1 ] || continue
       touch "$d/.c_started"; echo "[gpu_sweep] MuJoCo C evaluation of $d started"
       sims=(); for item in ${EVAL_SIM:-}; do sims+=(--sim "$item"); done
       timeout $(( end - $(date +%s) )) python3 eval.py "$d" --all-agents --engine mujoco --workers "${C_WORKERS:-12}" \

@@ -30,6 +30,7 @@ python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco._
 left() { echo $(( end - $(date +%s) )); }
 timed() {  # timed NAME CMD...: runs CMD within the deadline, logs it, appends its wall clock to the table
   local name=$1; shift; local t0 t1 rc
+  if [ "$(left)" -lt 1 ]; then echo "| $name | not run (deadline) | |" | tee -a "$table"; return; fi  # timeout 0 would not limit it
   t0=$(date +%s.%N); timeout "$(left)" "$@" > "$out/$name.log" 2>&1; rc=$?; t1=$(date +%s.%N)
   python3 -c "import sys; print('| %s | %.1f s | rc %s |' % (sys.argv[1], float(sys.argv[3]) - float(sys.argv[2]), sys.argv[4]))" \
     "$name" "$t0" "$t1" "$rc" | tee -a "$table"
