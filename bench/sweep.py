@@ -321,6 +321,20 @@ def _read_json(path):
         return json.load(f)
 
 
+def _mujoco_c(path: str) -> tuple[str, dict[int, dict]] | None:
+    """A run dir's MuJoCo C evaluation (``eval.py RUN --all-agents --engine mujoco --out
+    RUN/eval_mujoco``, as ``bench/gpu_sweep.sh`` runs it): (its target set, each agent's summary at
+    the latest step evaluated), or None."""
+    summary = _read_json(os.path.join(path, "eval_mujoco", "summary.json"))
+    if not summary:
+        return None
+    latest: dict[int, tuple[int, dict]] = {}
+    for e in summary.get("evaluations", []):
+        if e.get("engine") == "mujoco" and e["step"] >= latest.get(e["agent"], (-1, None))[0]:
+            latest[e["agent"]] = (e["step"], e["summary"])
+    return (summary.get("targets") or "grid"), {agent: s for agent, (_, s) in latest.items()}
+
+
 def _cells_of(run, study: dict | None) -> list[tuple[str, list[int]]]:
     """(cell name, agent indices) of a run dir: from study.json, else one cell per distinct overrides."""
     names, members = [], {}
@@ -369,6 +383,7 @@ def collect(study: str) -> list[dict]:
         fingerprint = json.dumps(to_dict(run.cfg), sort_keys=True)
         result = _read_json(os.path.join(path, "result.json"))
         random = _read_json(os.path.join(path, "eval_random.json"))
+        mujoco = _mujoco_c(path)
         status = (spec or {}).get("status", "done" if result else "incomplete")
         if result is None or not result.get("eval"):
             status = status if status != "done" else "incomplete"
@@ -386,6 +401,12 @@ def collect(study: str) -> list[dict]:
                         values = [source["eval"][metric][i] for i in agents]
                         row[f"{prefix}_{metric}"] = _mean_sd(values)
                         row[f"{prefix}_{metric}_values"] = values
+            if mujoco is not None and any(i in mujoco[1] for i in agents):  # the agents it reached, if not all
+                done = [i for i in agents if i in mujoco[1]]
+                row.update(mujoco_targets=mujoco[0], mujoco_agents=len(done))
+                for metric in METRICS:
+                    values = [mujoco[1][i][metric] for i in done]
+                    row[f"mujoco_{metric}"], row[f"mujoco_{metric}_values"] = _mean_sd(values), values
             rows.append(row)
     return rows
 
@@ -405,24 +426,30 @@ def markdown(rows: list[dict]) -> str:
     """The study table (mean ± sample SD over seeds)."""
     grid = rows[0].get("eval_targets") or "grid"
     random = next((r["random_targets"] for r in rows if r.get("random_targets")), "random")
+    c_targets = next((r["mujoco_targets"] for r in rows if r.get("mujoco_targets")), None)
+    c_head = [f"front % ({c_targets}, MuJoCo C)", f"back % ({c_targets}, MuJoCo C)", f"≤ 10 % ({c_targets}, MuJoCo C)"]
     head = ["cell", "seeds", "episodes", f"front % ({grid})", f"back % ({grid})", f"≤ 10 % ({grid})",
-            f"front % ({random})", f"back % ({random})", f"≤ 10 % ({random})", "compile s", "train s",
-            "program wall s", "status"]
+            f"front % ({random})", f"back % ({random})", f"≤ 10 % ({random})", *(c_head if c_targets else []),
+            "compile s", "train s", "program wall s", "status"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     repeated = {name for name in (r["cell"] for r in rows) if sum(q["cell"] == name for q in rows) > 1}
     for r in rows:
         shared = f" ({r['cells_in_program']} cells)" if r.get("cells_in_program", 1) > 1 else ""
         name = r["cell"] + (f" ({os.path.basename(os.path.normpath(r['run_dir']))})" if r["cell"] in repeated else "")
         cells = [name + (" [det]" if r.get("deterministic") else ""), str(r["seeds"]), str(r.get("episodes") or "–")]
-        for prefix in ("grid", "random"):
+        for prefix in ("grid", "random") + (("mujoco",) if c_targets else ()):
             cells += [_pm(r.get(f"{prefix}_front_mean_rpe"), 1), _pm(r.get(f"{prefix}_back_mean_rpe"), 1),
                       _pm(r.get(f"{prefix}_n_feasible"), 0)]
+        if c_targets and r.get("mujoco_agents", r["seeds"]) < r["seeds"]:  # the deadline stopped it early
+            cells[-1] += f" ({r['mujoco_agents']} of {r['seeds']} seeds)"
         cells += [_seconds(r.get("compile_s")), _seconds(r.get("train_s")), _seconds(r.get("wall_s")) + shared,
                   r["status"]]
         lines.append("| " + " | ".join(cells) + " |")
     devices = sorted({r["device"] for r in rows if r.get("device")})
     lines += ["", f"Mean ± sample SD over seeds; device: {', '.join(devices) or 'unknown'}. Cells of one program "
-              "share its compile, training and wall clock (the whole process, evaluations included)."]
+              "share its compile, training and wall clock (the whole process, evaluations included)."
+              + (" The first grid columns are the run's own evaluation (accurate MJX); the MuJoCo C columns are "
+                 "`eval.py --engine mujoco` of the last checkpoint, '–' where it did not run." if c_targets else "")]
     return "\n".join(lines) + "\n"
 
 

@@ -104,6 +104,51 @@ def test_summariser_rows_per_program_single_seed_and_unfinished(tmp_path):
     assert rows["layernorm"][-1] == "not started" and rows["layernorm"][1] == "0"
 
 
+def _write_mujoco_c(path, per_agent, steps=(100,)):
+    """eval_mujoco/summary.json as ``eval.py RUN --all-agents --engine mujoco`` writes it: one entry
+    per (step, agent); an earlier step's numbers are 1000 % (they must not be read)."""
+    evaluations = []
+    for step in steps:
+        for agent, (f, b, n) in per_agent.items():
+            late = step == max(steps)
+            evaluations.append(dict(step=step, agent=agent, engine="mujoco", seconds=1.0, summary=dict(
+                front_mean_rpe=f if late else 1000.0, back_mean_rpe=b if late else 1000.0, n_feasible=n if late else 0)))
+    (path / "eval_mujoco").mkdir()
+    (path / "eval_mujoco" / "summary.json").write_text(json.dumps(dict(targets="grid", n_targets=726, evaluations=evaluations)))
+
+
+def test_summariser_adds_the_mujoco_c_columns_of_the_agents_evaluated(tmp_path):
+    """A program's MuJoCo C evaluation (bench/gpu_sweep.sh's MUJOCO_C=1) adds its own three columns,
+    mean ± SD over each cell's agents at their latest step; a cell the deadline cut says how many
+    seeds it covers, and a program without one shows '–'."""
+    study = tmp_path / "study"
+    study.mkdir()
+    cfg = make_config("tiny")
+    _write_program(study / "reference+lr3e-4", cfg, [("reference", {}), ("lr3e-4", {"td3.lr": 3e-4})],
+                   [REFERENCE, LR], wall_s=312.4)
+    c_reference = [(19.0, 17.0, 320), (21.0, 15.5, 300), (23.0, 18.5, 295)]  # agents 0-2
+    c_lr = [(15.5, 14.2, 349), (16.0, 13.0, 360)]  # agents 3-4; agent 5 was not reached
+    _write_mujoco_c(study / "reference+lr3e-4", dict(enumerate(c_reference + c_lr)), steps=(48, 100))
+    _write_program(study / "twin", make_config("tiny", ["td3.critic=twin"]), [("twin", {})], [TWIN], wall_s=99.0)
+    text = sweep.summarise(str(study))
+    header = next(line for line in text.splitlines() if line.startswith("| cell"))
+    assert "front % (grid, MuJoCo C)" in header and "≤ 10 % (grid, MuJoCo C)" in header
+    rows = _table(text)
+    for name, numbers in (("reference", c_reference), ("lr3e-4", c_lr)):
+        for k, digits in enumerate((1, 1, 0)):
+            mean, sd = _expected([agent[k] for agent in numbers])
+            assert rows[name][9 + k].startswith(f"{mean:.{digits}f} ± {sd:.{digits}f}"), (name, k, rows[name])
+        mean, sd = _expected([a[0] for a in (REFERENCE if name == "reference" else LR)["grid"]])
+        assert rows[name][3] == f"{mean:.1f} ± {sd:.1f}"  # the run's own grid columns are unchanged
+    assert rows["lr3e-4"][11].endswith("(2 of 3 seeds)") and "seeds)" not in rows["reference"][11]
+    assert rows["twin"][9:12] == ["–", "–", "–"] and rows["twin"][-1] == "done"
+    collected = {r["cell"]: r for r in sweep.collect(str(study))}
+    assert collected["lr3e-4"]["mujoco_front_mean_rpe_values"] == [15.5, 16.0]
+    # without any MuJoCo C evaluation the table keeps its columns
+    (study / "reference+lr3e-4" / "eval_mujoco" / "summary.json").unlink()
+    assert "MuJoCo C" not in sweep.summarise(str(study))
+
+
 def test_summariser_reads_a_plain_train_py_run_dir(tmp_path):
     """A run of train.py --sweep (no study.json): one cell per distinct agent overrides."""
     run = tmp_path / "plain"
