@@ -16,7 +16,7 @@
 #   ik_ab       the pool in fast mode over $POOL (default 32768:10,5000:10) with the numeric IK as one
 #               Pallas kernel (JUMPJAX_IK_KERNEL=triton, the GPU default) and as the XLA loop (xla),
 #               one process each, in turn on the same machine
-#   seeds8      8 seeds in one program against 8 single runs one after another, all with
+#   seeds8      8 seeds in one program against 8 single runs one after another (the ratio printed last), all with
 #               $SEEDS8_EPISODES episodes (default 12000) and one warm cache (the singles share it
 #               from the first); wall clock of each process.
 #
@@ -85,7 +85,17 @@ case ",$parts," in *,seeds8,*)
   for s in 0 1 2 3 4 5 6 7; do
     timed "single_seed$s" $train --seed "$s" --set "train.episodes=$n" --run-dir "/tmp/s1_$s" --cache-dir /tmp/xla-s8
   done
-  for d in /tmp/s8 /tmp/s1_*; do [ -e "$d/result.json" ] && cp "$d/result.json" "$out/result_$(basename "$d").json"; done ;;
+  for d in /tmp/s8 /tmp/s1_*; do [ -e "$d/result.json" ] && cp "$d/result.json" "$out/result_$(basename "$d").json"; done
+  python3 - "$table" <<'RATIO' | tee -a "$table"  # the ratio, from the warm rows that finished (rc 0)
+import re, statistics, sys
+walls = {m[1]: float(m[2]) for m in re.finditer(r"^\| (\w+) \| ([\d.]+) s \| rc 0 \|$", open(sys.argv[1]).read(), re.M)}
+singles = [w for name, w in walls.items() if name.startswith("single_seed")]
+if "seeds8" in walls and singles:
+    eight = 8 * statistics.fmean(singles)
+    print(f"| 8 single runs, from the mean of {len(singles)} finished | {eight:.1f} s | {walls['seeds8']:.1f} s in one program: "
+          f"{eight / walls['seeds8']:.2f}x |")
+RATIO
+  ;;
 esac
 tar czf "$OUT/timing.tar.gz" -C "$out" . && rm -rf "$out"
 cat "$table"
