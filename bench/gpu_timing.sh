@@ -85,7 +85,8 @@ case ",$parts," in *,seeds8,*)
   for s in 0 1 2 3 4 5 6 7; do
     timed "single_seed$s" $train --seed "$s" --set "train.episodes=$n" --run-dir "/tmp/s1_$s" --cache-dir /tmp/xla-s8
   done
-  for d in /tmp/s8 /tmp/s1_*; do [ -e "$d/result.json" ] && cp "$d/result.json" "$out/result_$(basename "$d").json"; done
+  for d in /tmp/s8 /tmp/s1_*; do [ -e "$d/result.json" ] && cp "$d/result.json" "$out/result_$(basename "$d").json"
+    [ -e "$d/agent_000/metrics.csv" ] && cp "$d/agent_000/metrics.csv" "$out/metrics_$(basename "$d").csv"; done  # per chunk: iterations, updates
   python3 - "$table" <<'RATIO' | tee -a "$table"  # the ratio, from the warm rows that finished (rc 0)
 import re, statistics, sys
 walls = {m[1]: float(m[2]) for m in re.finditer(r"^\| (\w+) \| ([\d.]+) s \| rc 0 \|$", open(sys.argv[1]).read(), re.M)}
