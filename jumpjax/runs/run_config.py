@@ -66,6 +66,13 @@ class TrainConfig:
         return sorted(m for m in marks if m > start)
 
 
+def _check_number(field: str, value, positive: bool = False) -> None:
+    """A traced hyperparameter must be a finite number >= 0 (``positive``: > 0); bools and strings
+    (a mistyped --set) are refused too."""
+    if isinstance(value, (bool, str)) or not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+        raise ValueError(f"{field} must be a finite number {'>' if positive else '>='} 0, got {value!r}")
+
+
 @struct.dataclass
 class TrainParams:
     """Traced settings of the GRL training loop: values, not shapes, so a sweep vmaps over them."""
@@ -75,9 +82,7 @@ class TrainParams:
     updates_per_episode: float = 1.0  # gradient steps per harvested episode after the warm-up (reference: 1)
 
     def check(self):
-        u = self.updates_per_episode
-        if isinstance(u, (bool, str)) or not (math.isfinite(u) and u >= 0):
-            raise ValueError(f"train.updates_per_episode must be a finite number >= 0, got {u!r}")
+        _check_number("train.updates_per_episode", self.updates_per_episode)
         z = self.target_z_range
         if not (isinstance(self.target_r_max, (int, float)) and self.target_r_max > 0 and len(z) == 2 and 0 < z[0] < z[1]):
             raise ValueError(f"train.target_r_max must be > 0 and train.target_z_range two heights 0 < lo < hi, "
@@ -96,12 +101,8 @@ class RunConfig:
     def __post_init__(self):
         self.train_params.check()
         for name in ("bc_weight", "expl_noise", "expl_noise_final", "expl_noise_decay", "lr_final_scale", "lr_decay"):
-            value = getattr(self.td3_hparams, name)
-            if isinstance(value, (bool, str)) or not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"td3.{name} must be a finite number >= 0, got {value!r}")
-        scale = self.td3_hparams.reward_scale
-        if isinstance(scale, (bool, str)) or not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"td3.reward_scale must be a finite number > 0, got {scale!r}")
+            _check_number(f"td3.{name}", getattr(self.td3_hparams, name))
+        _check_number("td3.reward_scale", self.td3_hparams.reward_scale, positive=True)
         if self.td3_hparams.bc_weight > 0 and not self.train.demonstrations:
             raise ValueError("td3.bc_weight > 0 clones demonstrations: set train.demonstrations=FILE "
                              "(python -m jumpjax.grl.demonstrations makes one)")
