@@ -194,7 +194,8 @@ def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hp
     n_updates = updates_due(episodes, cfg, hp.train) - updates_due(state.episodes, cfg, hp.train)
 
     update = lambda i, carry: gradient_step(carry[0], buffer, jax.random.fold_in(update_key, i), cfg, hp, demos)
-    agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
+    with jax.named_scope("updates"):
+        agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
     extra = {} if demos is None else dict(demo_gap=demo_gap(agent.actor_params, demos, cfg))
     rpe = metrics.rpe(records.c_end, jump_targets, c0)
     per_jump = dict(reward=records.reward, distance=records.distance, rpe=rpe, feasible=rpe <= metrics.FEASIBLE_RPE,
@@ -228,10 +229,13 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
     A x B slots K steps as one flat batch of jumps, harvest up to ``end`` episodes, run the updates
     due. The per-agent steps are vmapped (``per_agent``: one agent is not); the physics is not vmapped
     over agents (``pool.advance``)."""
-    states, update_keys = per_agent(lambda s, h: _refill(sim, cfg, s, h), states, hps)
-    slots, useful = pool.advance(sim, hps.sim, states.slots, cfg.train.pool_steps)
+    with jax.named_scope("refill"):  # the scopes name the parts of a profile (bench/chunk_profile.py)
+        states, update_keys = per_agent(lambda s, h: _refill(sim, cfg, s, h), states, hps)
+    with jax.named_scope("physics"):
+        slots, useful = pool.advance(sim, hps.sim, states.slots, cfg.train.pool_steps)
     learn = lambda s, h, sm, u, k: _harvest_and_learn(sim, cfg, s, h, end, sm, u, k, demos)
-    return per_agent(learn, states.replace(slots=slots), hps, sums, useful, update_keys)
+    with jax.named_scope("harvest"):  # and, inside it, "updates"
+        return per_agent(learn, states.replace(slots=slots), hps, sums, useful, update_keys)
 
 
 def per_agent(f, *stacked):
