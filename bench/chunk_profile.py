@@ -44,9 +44,26 @@ PARTS = ("updates", "refill", "physics", "harvest")  # the named scopes, innermo
 
 
 def op_names(hlo_text: str) -> dict[str, str]:
-    """{HLO instruction name: the JAX name (``op_name`` metadata) it was lowered from}."""
-    found = re.finditer(r"^\s*(?:ROOT )?%?([\w.\-]+) = .*?metadata=\{[^}]*op_name=\"([^\"]*)\"", hlo_text, re.M)
-    return {m[1]: m[2] for m in found}
+    """{HLO instruction name: the JAX name (``op_name`` metadata) it was lowered from}. An
+    instruction that XLA added (a layout ``copy`` in a loop body has no metadata) takes the name
+    of the first named instruction of its computation, so that it counts in that part."""
+    names, unnamed, first = {}, [], None
+    for line in hlo_text.splitlines():
+        if re.match(r"^(ENTRY )?%?[\w.\-]+ .*\{$", line):  # a computation's header
+            names.update({op: first for op in unnamed if first is not None})
+            unnamed, first = [], None
+            continue
+        m = re.match(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", line)
+        if not m or " parameter(" in line:  # a parameter runs nothing
+            continue
+        named = re.search(r"metadata=\{[^}]*op_name=\"([^\"]*)\"", line)
+        if named:
+            names[m[1]] = named[1]
+            first = first or named[1]
+        else:
+            unnamed.append(m[1])
+    names.update({op: first for op in unnamed if first is not None})
+    return names
 
 
 def part_of(op_name: str) -> str:

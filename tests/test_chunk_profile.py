@@ -19,6 +19,7 @@ HLO = """
 }
 ENTRY %main (p: f32[4]) -> f32[4] {
   %p = f32[4]{0} parameter(0)
+  %copy.3 = f32[4]{0} copy(%p)
   %loop_sine_fusion = f32[4]{0} fusion(%p), kind=kLoop, calls=%fused_computation, metadata={op_name="jit(f)/while/body/refill/sin"}
   ROOT %while.7 = f32[4]{0} while(%loop_sine_fusion), condition=%c, body=%b, metadata={op_name="jit(f)/while"}
 }
@@ -28,7 +29,9 @@ ENTRY %main (p: f32[4]) -> f32[4] {
 def test_op_names_reads_each_instruction_s_jax_name():
     names = profile.op_names(HLO)
     assert names == {"sine.1": "jit(f)/while/body/refill/sin", "loop_sine_fusion": "jit(f)/while/body/refill/sin",
-                     "while.7": "jit(f)/while"}
+                     "while.7": "jit(f)/while",
+                     "copy.3": "jit(f)/while/body/refill/sin"}  # XLA's, unnamed: its computation's first name
+    assert "param_0" not in names and "p" not in names  # parameters carry no name
 
 
 @pytest.mark.parametrize("op_name, part", [
