@@ -104,27 +104,29 @@ def device_time(xplane: str, module: str, names: dict[str, str], top: int = 25) 
     any (a GPU's kernels), else the host's (the CPU runs the ops on its threads)."""
     data = jax.profiler.ProfileData.from_file(xplane)
     planes = [p for p in data.planes if p.name.startswith("/device:")] or [p for p in data.planes if p.name == "/host:CPU"]
+    events = [(plane.name, line, [(e, dict(e.stats)) for e in line.events]) for plane in planes for line in plane.lines]
+    modules = collections.Counter(st.get("hlo_module") for _, _, evs in events for _, st in evs if "hlo_op" in st)
+    matched = module in modules  # else (a module renamed on the way) every op of the program's names counts
     by_op, count, intervals, other = collections.Counter(), collections.Counter(), [], collections.Counter()
-    for plane in planes:
-        for line in plane.lines:
-            ops = []
-            for event in line.events:
-                stats = dict(event.stats)
-                if stats.get("hlo_module") == module and "hlo_op" in stats:
-                    ops.append((event, stats["hlo_op"]))
-                elif plane.name.startswith("/device:"):
-                    other[event.name[:60]] += event.duration_ns
-            op_of = {id(event): op for event, op in ops}
-            for event, ns in self_times([event for event, _ in ops]):
-                by_op[op_of[id(event)]] += ns
-                count[op_of[id(event)]] += 1
-                intervals.append((event.start_ns, event.start_ns + event.duration_ns))
+    for plane_name, _, evs in events:  # one timeline each (a thread, a stream)
+        ops = []
+        for event, stats in evs:
+            if "hlo_op" in stats and (stats.get("hlo_module") == module if matched else stats["hlo_op"] in names):
+                ops.append((event, stats["hlo_op"]))
+            elif plane_name.startswith("/device:"):
+                other[event.name[:60]] += event.duration_ns
+        op_of = {id(event): op for event, op in ops}
+        for event, ns in self_times([event for event, _ in ops]):
+            by_op[op_of[id(event)]] += ns
+            count[op_of[id(event)]] += 1
+            intervals.append((event.start_ns, event.start_ns + event.duration_ns))
     parts = collections.Counter()
     for op, ns in by_op.items():
         parts[part_of(names.get(op, ""))] += ns
     costly = [dict(op=op, ms=ns / 1e6, launches=count[op], part=part_of(names.get(op, "")), name=names.get(op, "")[-160:])
               for op, ns in by_op.most_common(top)]
-    return dict(planes=[p.name for p in planes], op_ms=sum(by_op.values()) / 1e6, busy_ms=busy_ns(intervals) / 1e6,
+    return dict(planes=[p.name for p in planes], module=module, module_matched=matched,
+                modules_seen={str(k): v for k, v in modules.most_common(5)}, op_ms=sum(by_op.values()) / 1e6, busy_ms=busy_ns(intervals) / 1e6,
                 launches=sum(count.values()), parts_ms={k: v / 1e6 for k, v in parts.most_common()},
                 other_device_events_ms={k: v / 1e6 for k, v in other.most_common(8)}, costliest=costly)
 

@@ -86,4 +86,6 @@ def test_a_real_profile_puts_each_scope_s_ops_in_its_part(tmp_path):
     assert set(parts) <= {"physics", "refill", "loop"} and "physics" in parts
     assert parts["physics"] > parts.get("refill", 0.0)  # 40 matrix products against one addition
     assert sum(parts.values()) == pytest.approx(got["op_ms"])
-    assert 0 < got["busy_ms"] and got["launches"] >= 40
+    assert 0 < got["busy_ms"] and got["launches"] >= 40 and got["module_matched"]
+    renamed = profile.device_time(xplane, "another_module", profile.op_names(text))  # falls back on the op names
+    assert not renamed["module_matched"] and renamed["parts_ms"].keys() == parts.keys()
