@@ -133,8 +133,9 @@ def device_time(xplane: str, module: str, names: dict[str, str], top: int = 25) 
 
 def window(chunk, state, hparams, end, demos):
     """One chunk from a copy of ``state`` to ``end`` episodes: (wall seconds, its logs summed over agents)."""
+    start = jax.block_until_ready(_device_copy(state))  # the chunk donates its state: a copy, made before the clock starts
     t = time.perf_counter()
-    out, sums = chunk(_device_copy(state), hparams, np.int32(end), demos)
+    out, sums = chunk(start, hparams, np.int32(end), demos)
     jax.block_until_ready(out)
     wall = time.perf_counter() - t
     logs = trainer.summarize_logs(jax.device_get(sums))
