@@ -89,3 +89,9 @@ def test_a_real_profile_puts_each_scope_s_ops_in_its_part(tmp_path):
     assert 0 < got["busy_ms"] and got["launches"] >= 40 and got["module_matched"]
     renamed = profile.device_time(xplane, "another_module", profile.op_names(text))  # falls back on the op names
     assert not renamed["module_matched"] and renamed["parts_ms"].keys() == parts.keys()
+
+
+def test_a_start_off_the_chunk_boundaries_is_refused_before_any_compile(tmp_path):
+    with pytest.raises(ValueError, match="not a chunk boundary"):  # tiny's chunks end at 48, 96, ...
+        profile.profile_agents("tiny", 1, 50, 48, [], False, str(tmp_path))
+    assert not list(tmp_path.iterdir())  # no run directory was made
