@@ -204,11 +204,10 @@ def main(argv=None):
                   f"{row['no_updates_s']:.2f} s; device ops {row.get('profile', {}).get('op_ms', 0):.0f} ms, busy "
                   f"{row.get('profile', {}).get('busy_ms', 0):.0f} ms of {1e3 * row.get('profiled_s', 0):.0f}; "
                   + ", ".join(f"{k} {v:.0f} ms" for k, v in parts.items()), flush=True)
-    result = dict(preset=args.preset, start=args.start, window=args.window, overrides=args.set,
-                  device=jax.devices()[0].device_kind, jax=jax.__version__, rows=rows)
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+            if args.out:  # after every agent count: a run cut short keeps the rows it finished
+                with open(args.out, "w") as f:
+                    json.dump(dict(preset=args.preset, start=args.start, window=args.window, overrides=args.set,
+                                   device=jax.devices()[0].device_kind, jax=jax.__version__, rows=rows), f, indent=2)
     return 0
 
 
