@@ -31,14 +31,17 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
+BENCH = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(BENCH)
+for path in (ROOT, BENCH):  # jumpjax, and bench/update_cost.py (also when loaded by path, as the tests do)
+    if path not in sys.path:
+        sys.path.insert(0, path)
 
 from jumpjax.grl import trainer  # noqa: E402
 from jumpjax.grl.experiment import Experiment, _device_copy  # noqa: E402
 from jumpjax.runs import xla_cache  # noqa: E402
 from jumpjax.runs.run_config import make_config, sweep_grid  # noqa: E402
+from update_cost import split  # noqa: E402  the updates' time from a run without them
 
 PARTS = ("updates", "refill", "physics", "harvest")  # the named scopes, innermost first ("updates" is inside "harvest")
 
@@ -104,11 +107,11 @@ def device_time(xplane: str, module: str, names: dict[str, str], top: int = 25) 
     any (a GPU's kernels), else the host's (the CPU runs the ops on its threads)."""
     data = jax.profiler.ProfileData.from_file(xplane)
     planes = [p for p in data.planes if p.name.startswith("/device:")] or [p for p in data.planes if p.name == "/host:CPU"]
-    events = [(plane.name, line, [(e, dict(e.stats)) for e in line.events]) for plane in planes for line in plane.lines]
-    modules = collections.Counter(st.get("hlo_module") for _, _, evs in events for _, st in evs if "hlo_op" in st)
+    events = [(plane.name, [(e, dict(e.stats)) for e in line.events]) for plane in planes for line in plane.lines]
+    modules = collections.Counter(st.get("hlo_module") for _, evs in events for _, st in evs if "hlo_op" in st)
     matched = module in modules  # else (a module renamed on the way) every op of the program's names counts
     by_op, count, intervals, other = collections.Counter(), collections.Counter(), [], collections.Counter()
-    for plane_name, _, evs in events:  # one timeline each (a thread, a stream)
+    for plane_name, evs in events:  # one timeline each (a thread, a stream)
         ops = []
         for event, stats in evs:
             if "hlo_op" in stats and (stats.get("hlo_module") == module if matched else stats["hlo_op"] in names):
@@ -167,8 +170,8 @@ def profile_agents(preset: str, agents: int, start: int, length: int, overrides:
     window(chunk, state, exp.hparams, end, exp.demos)  # once untimed: the first run of a window allocates
     result["configured_s"], result["configured"] = window(chunk, state, exp.hparams, end, exp.demos)
     result["no_updates_s"], result["no_updates"] = window(chunk, state, no_updates, end, exp.demos)
-    result["updates_s"] = result["configured_s"] - result["no_updates_s"] * (
-        result["configured"]["computed_steps"] / max(result["no_updates"]["computed_steps"], 1))
+    result["updates_s"] = split(dict(result["configured"], timed_s=result["configured_s"]),
+                                dict(result["no_updates"], timed_s=result["no_updates_s"]))["updates_s"]
     result["ms_per_iteration"] = 1e3 * result["configured_s"] / max(result["configured"]["iterations_max"], 1)
     if trace:
         folder = os.path.join(tmp, f"trace_a{agents}")
