@@ -5,12 +5,13 @@
   python eval.py RUN --engine both --targets random:64:0  # MJX beside MuJoCo C on 64 training targets
   python eval.py RUN --oracle --oracle-budget 10:64     # the CEM ceiling of the action space and the gap
   python eval.py RUN --video 4                          # a video of the first 4 jumps
+  python eval.py RUN --actor polyak --all-agents        # TD3's target actor (the online one's Polyak average)
   python eval.py RUN --perturb mass=1.1 --perturb friction=0.6,delay=2   # on robots unlike the model
   python eval.py RUN --robustness --all-agents --engine both --c-every 11  # the standard sweep, MuJoCo C on every 11th target
   python eval.py --baseline fddp --targets grid         # FDDP (ours, results/fddp_grid) beside the authors' FDDP and GRL
   python eval.py RUN --baseline fddp --fddp-solve       # ... with RUN's GRL evaluation, solving FDDP into --out (resumable)
 
-Writes to RUN/eval (or --out): targets_ep<E>_agent<K>_<engine>.csv per evaluation, summary.json,
+Writes to RUN/eval (or --out): targets_ep<E>_agent<K>[_polyak]_<engine>.csv per evaluation, summary.json,
 report.md, figures (PNG and PDF) and videos.
 """
 
@@ -46,6 +47,9 @@ def parse_args(argv=None):
                         help="CEM iterations and population per target (default 10:64)")
     parser.add_argument("--video", type=int, default=0, metavar="N", help="render the first N evaluated jumps")
     parser.add_argument("--gl-backend", default=None, help="egl, osmesa or glfw (default: automatic)")
+    parser.add_argument("--actor", choices=("online", "polyak"), default="online",
+                        help="which actor of each checkpoint: online (default, the one TD3 trains and explores "
+                             "with) or polyak (TD3's target actor, its Polyak average)")
     parser.add_argument("--accurate", action="store_true",
                         help="evaluate with the accurate simulator (float64, Newton 4/4) whatever the run trained with")
     parser.add_argument("--sim", action="append", default=[], metavar="FIELD=VALUE",
@@ -69,6 +73,8 @@ def parse_args(argv=None):
         parser.error("--fddp-results and --fddp-solve need --baseline fddp")
     if args.baseline and (args.all or args.all_agents or args.oracle or args.video):
         parser.error("--baseline fddp takes neither --all, --all-agents, --oracle nor --video")
+    if args.baseline and args.actor != "online":
+        parser.error("--actor picks a GRL checkpoint's actor: --baseline fddp takes none")
     if args.fddp_results and args.fddp_solve:
         parser.error("--fddp-results and --fddp-solve exclude each other")
     if (args.perturb or args.robustness) and (args.baseline or args.all or args.oracle or args.video):
@@ -86,7 +92,7 @@ def run_robustness(args, run, steps, agents, targets, eval_cfg, out):
 
     conds = robustness.conditions((robustness.STANDARD_SWEEP if args.robustness else ()) + tuple(args.perturb))
     engines = ("mjx", "mujoco") if args.engine == "both" else (args.engine,)
-    policies = [Policy.load(run, steps[-1], agent) for agent in agents]
+    policies = [Policy.load(run, steps[-1], agent, args.actor) for agent in agents]
     policies = [dataclasses.replace(p, cfg=dataclasses.replace(p.cfg, sim=eval_cfg.sim)) for p in policies]
     raw, tables = {}, {}
     for engine in engines:
@@ -181,6 +187,10 @@ def main(argv=None):
     from jumpjax.e2e.config import is_e2e_run
 
     if is_e2e_run(args.run_dir):  # the E2E baseline (issue 9): jumpjax/e2e/evaluate.py
+        if args.actor != "online":
+            print(f"error: --actor {args.actor} picks a GRL checkpoint's actor; {args.run_dir} is an E2E run",
+                  file=sys.stderr)
+            return 2
         from jumpjax.e2e.evaluate import evaluate_run
 
         return evaluate_run(args)
@@ -231,14 +241,15 @@ def main(argv=None):
                disable=args.no_progress or len(steps) * len(agents) * len(engines) == 1)
     for step in steps:
         for agent in agents:
-            policy = Policy.load(run, step, agent)
+            policy = Policy.load(run, step, agent, args.actor)
             policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
+            tag, which = ("", "") if args.actor == "online" else (f"_{args.actor}", f" ({args.actor} actor)")
             for engine in engines:
                 result = evaluate.evaluate_policy(policy, targets, engine, workers=args.workers)
-                evaluate.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}_{engine}.csv"))
+                evaluate.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}{tag}_{engine}.csv"))
                 results.append(result)
                 s = result["summary"]
-                bar.write(f"{step} episodes, agent {agent}, {evaluate.ENGINE_NAMES[engine]}: "
+                bar.write(f"{step} episodes, agent {agent}{which}, {evaluate.ENGINE_NAMES[engine]}: "
                           f"front {s['front_mean_rpe']:.1f} %, back {s['back_mean_rpe']:.1f} %, "
                           f"RPE <= 10 %: {s['n_feasible']}/{len(targets)} ({result['seconds']:.1f} s)")
                 bar.update()

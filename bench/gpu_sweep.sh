@@ -20,7 +20,8 @@
 # (eval.py --engine mujoco, C_WORKERS processes, default 12) in the background as soon as the
 # program ends, while the next one trains; it is stopped at the deadline. EVAL_SIM="ik=numeric"
 # (space-separated FIELD=VALUE items) evaluates there with those SimConfig fields changed: a cell
-# trained on the closed-form IK, evaluated on the reference's numeric one. CKPT=1 packs each agent's
+# trained on the closed-form IK, evaluated on the reference's numeric one; POLYAK=1 evaluates there
+# TD3's target actor too (eval.py --actor polyak, into eval_mujoco_polyak). CKPT=1 packs each agent's
 # last checkpoint into $OUT/checkpoints.tar. The device returns at most 8 files, so the study
 # comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it.
 set -u
@@ -36,8 +37,12 @@ mujoco_c() {  # evaluate every finished program in MuJoCo C once, in the backgro
       d=$(dirname "$r"); [ -e "$r" ] && [ ! -e "$d/.c_started" ] && [ $(( end - $(date +%s) )) -ge 1 ] || continue
       touch "$d/.c_started"; echo "[gpu_sweep] MuJoCo C evaluation of $d started"
       sims=(); for item in ${EVAL_SIM:-}; do sims+=(--sim "$item"); done
-      timeout $(( end - $(date +%s) )) python3 eval.py "$d" --all-agents --engine mujoco --workers "${C_WORKERS:-12}" \
-        ${sims[@]+"${sims[@]}"} --out "$d/eval_mujoco" --no-progress > "$d/eval_mujoco.log" 2>&1 &
+      actors=(online); [ "${POLYAK:-0}" = 1 ] && actors+=(polyak)
+      (for actor in "${actors[@]}"; do
+        folder=eval_mujoco; [ "$actor" = online ] || folder=eval_mujoco_$actor
+        timeout $(( end - $(date +%s) )) python3 eval.py "$d" --all-agents --engine mujoco --workers "${C_WORKERS:-12}" \
+          --actor "$actor" ${sims[@]+"${sims[@]}"} --out "$d/$folder" --no-progress > "$d/$folder.log" 2>&1
+      done) &
     done
     [ -e "$study/.sweep_done" ] && break; sleep 5
   done
@@ -58,7 +63,7 @@ else
 fi
 touch "$study/.sweep_done"
 if [ -n "${watcher:-}" ]; then echo "[gpu_sweep] waiting for the MuJoCo C evaluations"; wait "$watcher"; fi
-(cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
+(cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" -o -name actors.msgpack \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
 python3 bench/sweep.py summarise "$out" --out "$out/table.md" 2>&1 | grep --line-buffered -v -i warp
 if [ "${CKPT:-0}" = 1 ]; then
   (cd "$study" && for a in */agent_*/checkpoints; do ls -d "$a"/* | sort -t/ -k4 -n | tail -1; done | tar cf "${OUT:-/tmp/out}/checkpoints.tar" -T -) || true

@@ -295,12 +295,23 @@ def _train(run_dir: str) -> int:
     result = experiment.train(resume=bool(spec.get("resume")), progress=False)
     print(f"compile {result['compile_s']:.1f} s, training {result['train_s']:.1f} s", flush=True)
     targets = load_targets(spec["random_targets"])
-    t = time.perf_counter()
     evaluate = jax.jit(lambda p, h: trainer.evaluate(experiment.eval_sim, cfg, p, h, targets)["summary"])
-    summary = jax.device_get(evaluate(experiment.state.agent.actor_params, experiment.hparams))
+    report = dict(targets=spec["random_targets"])
+    # both actors of the final state (run_dir.ACTORS): the online one, and TD3's target actor, its
+    # Polyak average, which an all-terminal update never uses; one compiled program serves both
+    for name, params in (("eval", experiment.state.agent.actor_params),
+                         ("eval_polyak", experiment.state.agent.target_actor_params)):
+        t = time.perf_counter()
+        summary = jax.device_get(evaluate(params, experiment.hparams))
+        report.update({name: {k: np.asarray(v).tolist() for k, v in summary.items()},
+                       "seconds" if name == "eval" else "seconds_polyak": time.perf_counter() - t})
     with open(os.path.join(run_dir, "eval_random.json"), "w") as f:
-        json.dump(dict(targets=spec["random_targets"], seconds=time.perf_counter() - t,
-                       eval={k: np.asarray(v).tolist() for k, v in summary.items()}), f, indent=2)
+        json.dump(report, f, indent=2)
+    from flax import serialization  # both final actors of every agent, small enough to bring back from a device
+
+    actors = dict(online=experiment.state.agent.actor_params, polyak=experiment.state.agent.target_actor_params)
+    with open(os.path.join(run_dir, "actors.msgpack"), "wb") as f:
+        f.write(serialization.msgpack_serialize(jax.tree.map(np.asarray, jax.device_get(actors))))
     return 0
 
 
@@ -321,11 +332,11 @@ def _read_json(path):
         return json.load(f)
 
 
-def _mujoco_c(path: str) -> tuple[str, dict[int, dict]] | None:
+def _mujoco_c(path: str, folder: str = "eval_mujoco") -> tuple[str, dict[int, dict]] | None:
     """A run dir's MuJoCo C evaluation (``eval.py RUN --all-agents --engine mujoco --out
-    RUN/eval_mujoco``, as ``bench/gpu_sweep.sh`` runs it): (its target set, each agent's summary at
-    the latest step evaluated), or None."""
-    summary = _read_json(os.path.join(path, "eval_mujoco", "summary.json"))
+    RUN/eval_mujoco``, as ``bench/gpu_sweep.sh`` runs it; ``RUN/eval_mujoco_polyak`` with
+    ``--actor polyak``): (its target set, each agent's summary at the latest step evaluated), or None."""
+    summary = _read_json(os.path.join(path, folder, "summary.json"))
     if not summary:
         return None
     latest: dict[int, tuple[int, dict]] = {}
@@ -383,31 +394,39 @@ def collect(study: str) -> list[dict]:
         fingerprint = json.dumps(to_dict(run.cfg), sort_keys=True)
         result = _read_json(os.path.join(path, "result.json"))
         random = _read_json(os.path.join(path, "eval_random.json"))
-        mujoco = _mujoco_c(path)
         status = (spec or {}).get("status", "done" if result else "incomplete")
         if result is None or not result.get("eval"):
             status = status if status != "done" else "incomplete"
+        # the online actor's row, then the Polyak actor's where it was evaluated (sweep.py's own
+        # random-set evaluation, eval.py --actor polyak into eval_mujoco_polyak); the run's in-run
+        # grid evaluation is the online actor's alone
+        actors = [("online", result, random and random.get("eval"), _mujoco_c(path))]
+        polyak = (random and random.get("eval_polyak"), _mujoco_c(path, "eval_mujoco_polyak"))
+        if any(polyak):
+            actors.append(("polyak", None, *polyak))
         for name, agents in _cells_of(run, spec):
-            row = dict(cell=name, run_dir=path, status=status, seeds=len(agents), agents=list(agents), config=fingerprint,
-                       agent_seeds=[run.agents[i].seed for i in agents],
-                       episodes=result["episodes"] if result else None, eval_targets=run.cfg.train.eval_targets,
-                       compile_s=result["compile_s"] if result else None, train_s=result["train_s"] if result else None,
-                       wall_s=(spec or {}).get("wall_s"), cells_in_program=len(_cells_of(run, spec)),
-                       device=run.environment.get("device"), deterministic=run.cfg.train.deterministic,
-                       random_targets=random["targets"] if random else None)
-            for prefix, source in (("grid", result), ("random", random)):
-                for metric in METRICS:
-                    if source and source.get("eval"):
-                        values = [source["eval"][metric][i] for i in agents]
-                        row[f"{prefix}_{metric}"] = _mean_sd(values)
-                        row[f"{prefix}_{metric}_values"] = values
-            if mujoco is not None and any(i in mujoco[1] for i in agents):  # the agents it reached, if not all
-                done = [i for i in agents if i in mujoco[1]]
-                row.update(mujoco_targets=mujoco[0], mujoco_agents=len(done))
-                for metric in METRICS:
-                    values = [mujoco[1][i][metric] for i in done]
-                    row[f"mujoco_{metric}"], row[f"mujoco_{metric}_values"] = _mean_sd(values), values
-            rows.append(row)
+            for actor, grid, random_eval, mujoco in actors:
+                row = dict(cell=name + (" [polyak actor]" if actor == "polyak" else ""), actor=actor, run_dir=path,
+                           status=status, seeds=len(agents), agents=list(agents), config=fingerprint,
+                           agent_seeds=[run.agents[i].seed for i in agents],
+                           episodes=result["episodes"] if result else None, eval_targets=run.cfg.train.eval_targets,
+                           compile_s=result["compile_s"] if result else None, train_s=result["train_s"] if result else None,
+                           wall_s=(spec or {}).get("wall_s"), cells_in_program=len(_cells_of(run, spec)),
+                           device=run.environment.get("device"), deterministic=run.cfg.train.deterministic,
+                           random_targets=random["targets"] if random_eval else None)
+                for prefix, source in (("grid", grid and grid.get("eval")), ("random", random_eval)):
+                    for metric in METRICS:
+                        if source:
+                            values = [source[metric][i] for i in agents]
+                            row[f"{prefix}_{metric}"] = _mean_sd(values)
+                            row[f"{prefix}_{metric}_values"] = values
+                if mujoco is not None and any(i in mujoco[1] for i in agents):  # the agents it reached, if not all
+                    done = [i for i in agents if i in mujoco[1]]
+                    row.update(mujoco_targets=mujoco[0], mujoco_agents=len(done))
+                    for metric in METRICS:
+                        values = [mujoco[1][i][metric] for i in done]
+                        row[f"mujoco_{metric}"], row[f"mujoco_{metric}_values"] = _mean_sd(values), values
+                rows.append(row)
     return rows
 
 

@@ -70,7 +70,7 @@ def evaluate_policy(policy: Policy, targets, engine: str = "mjx", workers: int =
                       rpe=metrics.rpe(records["c_end"], targets, c0), **records)
     summary = summarize_jumps(targets, records["c_end"], physical, records["reward"], c0)
     summary.update({f"n_{flag}": int(records[flag].sum()) for flag in FLAGS})
-    return dict(step=policy.step, agent=policy.agent, engine=engine, seconds=seconds,
+    return dict(step=policy.step, agent=policy.agent, actor=policy.actor, engine=engine, seconds=seconds,
                 per_target=per_target, summary=summary)
 
 
@@ -156,7 +156,8 @@ def write_json(report: dict, path) -> Path:
 
 def build_report(run_dir, targets_spec, results: list[dict], oracle_result: dict | None = None) -> dict:
     """Summaries of every evaluation with the paper's at the nearest published checkpoint, the
-    MJX-vs-MuJoCo-C comparison of jumps evaluated in both engines, and the oracle gap."""
+    MJX-vs-MuJoCo-C comparison of jumps evaluated in both engines, and the oracle gap. ``actors``
+    lists which of the checkpoints' actors were evaluated (``Policy.actor``)."""
     available = paper_checkpoints()
     paper = {e: paper_summary(e) for e in {nearest(r["step"], available) for r in results}} if available else {}
     evaluations = [dict(step=r["step"], agent=r["agent"], engine=r["engine"], seconds=r["seconds"],
@@ -173,7 +174,8 @@ def build_report(run_dir, targets_spec, results: list[dict], oracle_result: dict
                                 mean_abs_rpe_difference=float(np.abs(a["rpe"] - b["rpe"]).mean())))
     report = dict(run_dir=str(run_dir), targets=targets_spec, n_targets=len(results[0]["per_target"]["rpe"]),
                   jax=jax.__version__, device=jax.devices()[0].device_kind, evaluations=evaluations,
-                  paper={str(e): s for e, s in paper.items()}, engines=engines)
+                  paper={str(e): s for e, s in paper.items()}, engines=engines,
+                  actors=sorted({r.get("actor", "online") for r in results}))
     if oracle_result is not None:
         gap_keys = ("front_mean_rpe", "back_mean_rpe", "mean_rpe", "median_rpe", "n_feasible")
         report["oracle"] = dict(
@@ -215,6 +217,8 @@ def write_markdown(report: dict, path) -> Path:
     lines = [f"# Evaluation of `{report['run_dir']}`", "",
              f"Targets: `{report['targets']}` ({report['n_targets']} targets); jax {report['jax']} on {report['device']}.",
              ""]
+    if report.get("actors", ["online"]) != ["online"]:
+        lines += [f"Actor: {', '.join(report['actors'])} (TD3's target actor is the Polyak average of the online one).", ""]
     for title, columns in (("Against the paper", _PAPER_COLUMNS), ("Learned actions (§9)", _ACTION_COLUMNS)):
         lines += [f"## {title}", ""]
         if paper:

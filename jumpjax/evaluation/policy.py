@@ -63,15 +63,18 @@ class Policy:
     hparams: trainer.Hparams  # this agent's traced values (a sweep's overrides included)
     step: int | None = None  # training episodes of the checkpoint (None: untrained)
     agent: int = 0
+    actor: str = "online"  # which of the checkpoint's actors (run_dir.ACTORS)
 
     @staticmethod
-    def load(run, step: int | None = None, agent: int = 0) -> "Policy":
+    def load(run, step: int | None = None, agent: int = 0, actor: str = "online") -> "Policy":
         """Agent ``agent`` of a run (a directory path, a ``RunDir`` or an ``Experiment``) at
-        checkpoint ``step`` (default: the latest checkpoint common to all agents)."""
+        checkpoint ``step`` (default: the latest checkpoint common to all agents). ``actor``:
+        ``"online"`` (default, the reference's policy) or ``"polyak"``, TD3's target actor, the
+        moving average of the online one (``run_dir.ACTORS``)."""
         run = run if isinstance(run, RunDir) else getattr(run, "run", None) or RunDir(run)
         step = run.latest_checkpoint() if step is None else step
-        actor_params = jax.tree.map(jnp.asarray, run.restore_actor(step, agent))
-        return Policy(run.cfg, actor_params, trainer.make_hparams(run.agent_config(agent)), step, agent)
+        actor_params = jax.tree.map(jnp.asarray, run.restore_actor(step, agent, actor))
+        return Policy(run.cfg, actor_params, trainer.make_hparams(run.agent_config(agent)), step, agent, actor)
 
     @staticmethod
     def untrained(cfg: RunConfig, seed: int = 0) -> "Policy":

@@ -60,6 +60,13 @@ class RunFiles:
         return os.path.join(self.agent_dir(agent), "checkpoints")
 
 
+# The actors a checkpoint holds, by the name a user picks them with. Every GRL transition ends its
+# episode, so TD3's target networks never enter a target value (td3.update(terminal=True)); the
+# target actor is still kept as the reference keeps it, an exponential moving average of the
+# online actor (td3.tau per actor step), and so is a second policy at no training cost.
+ACTORS = {"online": "actor_params", "polyak": "target_actor_params"}
+
+
 class RunDir(RunFiles):
     """The files of one GRL run; every reader of a run goes through here."""
 
@@ -88,14 +95,17 @@ class RunDir(RunFiles):
             raise checkpoint.CheckpointError(f"{self.path} has no checkpoint common to all agents")
         return common[-1]
 
-    def restore_actor(self, step: int, agent: int):
+    def restore_actor(self, step: int, agent: int, actor: str = "online"):
         """Agent ``agent``'s actor parameters (numpy) at checkpoint ``step``: only that part of the
-        training state is read."""
+        training state is read. ``actor`` is ``"online"`` (the actor TD3 trains and explores with)
+        or ``"polyak"`` (TD3's target actor, its Polyak average: ``ACTORS``)."""
+        if actor not in ACTORS:
+            raise ValueError(f"unknown actor {actor!r}; expected one of {tuple(ACTORS)}")
         directory = self.checkpoint_dir(self._check(agent))
-        part = checkpoint.restore_part(directory, step, (("agent", "actor_params"), ("episodes",)))
+        part = checkpoint.restore_part(directory, step, (("agent", ACTORS[actor]), ("episodes",)))
         if int(part["episodes"]) != step:
             raise checkpoint.CheckpointError(f"{directory}/{step} holds episode counter {int(part['episodes'])}")
-        return part["agent"]["actor_params"]
+        return part["agent"][ACTORS[actor]]
 
     def _check(self, agent: int) -> int:
         if not 0 <= agent < len(self.agents):
