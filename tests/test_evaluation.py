@@ -65,6 +65,36 @@ def test_policy_act_is_the_trained_actor_on_c0_and_target(run):
     assert not np.allclose(earlier, batch)  # the step is honoured: 48 episodes of learning changed the actor
 
 
+def test_polyak_actor_is_the_checkpoints_target_actor(run):
+    """--actor polyak loads TD3's target actor (the online actor's moving average), not the online one."""
+    targets = load_targets(TARGETS)
+    cfg = run.cfg
+    obs = np.concatenate([np.broadcast_to(cfg.sim.c0, targets.shape), targets], axis=1)
+    target_actor = jax.tree.map(lambda x: np.asarray(x[0]), run.state.agent.target_actor_params)
+    policy = Policy.load(run.run_dir, actor="polyak")
+    assert (policy.step, policy.actor) == (96, "polyak")
+    np.testing.assert_allclose(np.asarray(policy.act(targets)), _numpy_actor(target_actor, obs), atol=1e-5)
+    online = np.asarray(Policy.load(run.run_dir).act(targets))
+    assert np.abs(online - np.asarray(policy.act(targets))).max() > 1e-3  # a different actor, not a copy
+    with pytest.raises(ValueError, match="unknown actor 'target'.*'online', 'polyak'"):
+        Policy.load(run.run_dir, actor="target")
+
+
+def test_eval_cli_actor_polyak_tags_its_files_and_report(run, tmp_path, capsys):
+    out = tmp_path / "polyak"
+    assert eval_cli.main([run.run_dir, "--actor", "polyak", "--targets", TARGETS, "--out", str(out), "--no-progress"]) == 0
+    assert "agent 0 (polyak actor)" in capsys.readouterr().out
+    rows = _read_csv(out / "targets_ep96_agent000_polyak_mjx.csv")
+    expected = np.asarray(Policy.load(run.run_dir, actor="polyak").act(load_targets(TARGETS)))
+    names = [f"action_{name}" for name in planner.ACTION_NAMES]
+    np.testing.assert_allclose([[float(r[n]) for n in names] for r in rows], expected, atol=1e-6)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["actors"] == ["polyak"] and "Actor: polyak" in (out / "report.md").read_text()
+    with pytest.raises(SystemExit) as exc:
+        eval_cli.parse_args(["--baseline", "fddp", "--actor", "polyak"])
+    assert exc.value.code == 2
+
+
 def test_policy_loads_in_a_fresh_process_without_x64_or_a_simulator(run):
     """Inference reads only the actor: no 64-bit JAX, no MuJoCo model, no mjx.put_model."""
     import subprocess

@@ -297,3 +297,32 @@ def test_an_unfinished_program_is_refused_or_resumed_with_its_own_spec(tmp_path,
     assert (run_dir / "train.log").read_text() == "child ran\nchild ran\n"
     assert "unfinished run; pass --resume" in _cli_error(["run", "--study", str(study), "--cells", "reward_scale0.01",
                                                           "--budget", "12000", "--preset", "cpu_study"])
+
+
+def test_summariser_adds_a_row_for_the_polyak_actor(tmp_path):
+    """With the Polyak actor evaluated (sweep.py's eval_random.json 'eval_polyak', eval.py --actor polyak
+    into eval_mujoco_polyak), a cell gets a second row with those numbers; its in-run grid columns are
+    '–' (the run evaluates only the online actor), and a program without them gets no such row."""
+    study = tmp_path / "study"
+    study.mkdir()
+    cfg = make_config("tiny")
+    path = study / "reference"
+    _write_program(path, cfg, [("reference", {})], [REFERENCE], wall_s=100.0)
+    polyak_random = [(16.0, 17.5, 260), (18.5, 16.0, 251), (20.0, 19.5, 240)]
+    data = json.loads((path / "eval_random.json").read_text())
+    data["eval_polyak"] = {m: [agent[k] for agent in polyak_random] for k, m in enumerate(sweep.METRICS)}
+    (path / "eval_random.json").write_text(json.dumps(data))
+    polyak_c = [(18.0, 16.0, 330), (19.5, 14.0, 311), (22.0, 18.0, 300)]
+    _write_mujoco_c(path, dict(enumerate(polyak_c)))
+    (path / "eval_mujoco").rename(path / "eval_mujoco_polyak")
+    _write_program(study / "twin", make_config("tiny", ["td3.critic=twin"]), [("twin", {})], [TWIN], wall_s=99.0)
+    rows = _table(sweep.summarise(str(study)))
+    assert set(rows) == {"reference", "reference [polyak actor]", "twin"}
+    online, polyak = rows["reference"], rows["reference [polyak actor]"]
+    assert polyak[3:6] == ["–", "–", "–"]
+    for k, digits in enumerate((1, 1, 0)):
+        for row, numbers, offset in ((polyak, polyak_random, 6), (polyak, polyak_c, 9),
+                                     (online, REFERENCE["random"], 6)):
+            mean, sd = _expected([agent[k] for agent in numbers])
+            assert row[offset + k] == f"{mean:.{digits}f} ± {sd:.{digits}f}", (k, row)
+    assert online[9:12] == ["–", "–", "–"]  # the online actor has no MuJoCo C evaluation here
