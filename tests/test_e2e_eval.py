@@ -80,6 +80,15 @@ def test_eval_cli_path(run, both, tmp_path):
         evaluate.evaluate(run.cfg, *run.load_actor()[:2], TARGETS[0], "mujoco")
 
 
+def test_eval_cli_refuses_a_polyak_actor_for_an_e2e_run(run, tmp_path, capsys):
+    """--actor picks one of a GRL checkpoint's two actors; an E2E run gets a clear error, not its online actor."""
+    import eval as eval_cli
+
+    assert eval_cli.main([run.path, "--actor", "polyak", "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    assert "is an E2E run" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def _fake_run(path, config, rows):
     os.makedirs(path / "agent_000")
     (path / "config.json").write_text(json.dumps(config))
