@@ -93,6 +93,11 @@ def test_eval_cli_actor_polyak_tags_its_files_and_report(run, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         eval_cli.parse_args(["--baseline", "fddp", "--actor", "polyak"])
     assert exc.value.code == 2
+    from jumpjax.runs.run_dir import ACTORS  # the CLI offers exactly the actors a checkpoint holds
+
+    assert [eval_cli.parse_args([run.run_dir, "--actor", name]).actor for name in ACTORS] == list(ACTORS)
+    with pytest.raises(SystemExit):
+        eval_cli.parse_args([run.run_dir, "--actor", "target"])
 
 
 def test_policy_loads_in_a_fresh_process_without_x64_or_a_simulator(run):
