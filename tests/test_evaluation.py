@@ -82,9 +82,11 @@ def test_polyak_actor_is_the_checkpoints_target_actor(run):
 
 def test_eval_cli_actor_polyak_tags_its_files_and_report(run, tmp_path, capsys):
     out = tmp_path / "polyak"
-    assert eval_cli.main([run.run_dir, "--actor", "polyak", "--targets", TARGETS, "--out", str(out), "--no-progress"]) == 0
+    # MuJoCo C: no MJX rollout to compile here (test_eval_writes_csv_json_markdown_for_both_engines compiles it)
+    assert eval_cli.main([run.run_dir, "--actor", "polyak", "--engine", "mujoco", "--targets", TARGETS,
+                          "--out", str(out), "--no-progress"]) == 0
     assert "agent 0 (polyak actor)" in capsys.readouterr().out
-    rows = _read_csv(out / "targets_ep96_agent000_polyak_mjx.csv")
+    rows = _read_csv(out / "targets_ep96_agent000_polyak_mujoco.csv")
     expected = np.asarray(Policy.load(run.run_dir, actor="polyak").act(load_targets(TARGETS)))
     names = [f"action_{name}" for name in planner.ACTION_NAMES]
     np.testing.assert_allclose([[float(r[n]) for n in names] for r in rows], expected, atol=1e-6)
