@@ -239,11 +239,11 @@ def main(argv=None):
     results = []
     bar = tqdm(total=len(steps) * len(agents) * len(engines), unit="eval", dynamic_ncols=True,
                disable=args.no_progress or len(steps) * len(agents) * len(engines) == 1)
+    tag, which = ("", "") if args.actor == "online" else (f"_{args.actor}", f" ({args.actor} actor)")
     for step in steps:
         for agent in agents:
             policy = Policy.load(run, step, agent, args.actor)
             policy = dataclasses.replace(policy, cfg=dataclasses.replace(policy.cfg, sim=eval_cfg.sim))
-            tag, which = ("", "") if args.actor == "online" else (f"_{args.actor}", f" ({args.actor} actor)")
             for engine in engines:
                 result = evaluate.evaluate_policy(policy, targets, engine, workers=args.workers)
                 evaluate.write_csv(result, os.path.join(out, f"targets_ep{step}_agent{agent:03d}{tag}_{engine}.csv"))

@@ -280,6 +280,7 @@ def _train(run_dir: str) -> int:
     from jumpjax.grl import trainer
     from jumpjax.grl.experiment import Experiment
     from jumpjax.runs.run_config import make_config
+    from jumpjax.runs.run_dir import ACTORS
     from jumpjax.task.targets import load_targets
 
     xla_cache.enable(spec["cache_dir"])
@@ -297,19 +298,20 @@ def _train(run_dir: str) -> int:
     targets = load_targets(spec["random_targets"])
     evaluate = jax.jit(lambda p, h: trainer.evaluate(experiment.eval_sim, cfg, p, h, targets)["summary"])
     report = dict(targets=spec["random_targets"])
-    # both actors of the final state (run_dir.ACTORS): the online one, and TD3's target actor, its
-    # Polyak average, which an all-terminal update never uses; one compiled program serves both
-    for name, params in (("eval", experiment.state.agent.actor_params),
-                         ("eval_polyak", experiment.state.agent.target_actor_params)):
+    # every actor of the final state (run_dir.ACTORS): the online one ("eval", "seconds"), and TD3's
+    # target actor, its Polyak average, which an all-terminal update never uses ("eval_polyak",
+    # "seconds_polyak"); one compiled program serves both
+    actors = {name: getattr(experiment.state.agent, field) for name, field in ACTORS.items()}
+    for name, params in actors.items():
+        suffix = "" if name == "online" else f"_{name}"
         t = time.perf_counter()
         summary = jax.device_get(evaluate(params, experiment.hparams))
-        report.update({name: {k: np.asarray(v).tolist() for k, v in summary.items()},
-                       "seconds" if name == "eval" else "seconds_polyak": time.perf_counter() - t})
+        report.update({f"eval{suffix}": {k: np.asarray(v).tolist() for k, v in summary.items()},
+                       f"seconds{suffix}": time.perf_counter() - t})
     with open(os.path.join(run_dir, "eval_random.json"), "w") as f:
         json.dump(report, f, indent=2)
     from flax import serialization  # both final actors of every agent, small enough to bring back from a device
 
-    actors = dict(online=experiment.state.agent.actor_params, polyak=experiment.state.agent.target_actor_params)
     with open(os.path.join(run_dir, "actors.msgpack"), "wb") as f:
         f.write(serialization.msgpack_serialize(jax.tree.map(np.asarray, jax.device_get(actors))))
     return 0

@@ -217,7 +217,7 @@ def write_markdown(report: dict, path) -> Path:
     lines = [f"# Evaluation of `{report['run_dir']}`", "",
              f"Targets: `{report['targets']}` ({report['n_targets']} targets); jax {report['jax']} on {report['device']}.",
              ""]
-    if report.get("actors", ["online"]) != ["online"]:
+    if report["actors"] != ["online"]:
         lines += [f"Actor: {', '.join(report['actors'])} (TD3's target actor is the Polyak average of the online one).", ""]
     for title, columns in (("Against the paper", _PAPER_COLUMNS), ("Learned actions (§9)", _ACTION_COLUMNS)):
         lines += [f"## {title}", ""]
