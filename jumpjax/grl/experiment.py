@@ -119,6 +119,15 @@ def quick_compile_options(backend: str) -> dict | None:
     return {"xla_gpu_autotune_level": 0} if backend in ("gpu", "cuda", "rocm") else None
 
 
+def init_compile_options(backend: str) -> dict | None:
+    """XLA options for the initial state's program, which runs once: ``quick_compile_options``,
+    and on the CPU LLVM's -O1. At the default -O2 LLVM spends 6-12 s on the networks' random
+    initialisers (threefry and the truncated normal), at -O1 1.5-2 s, and the agents' networks,
+    buffers and keys come out bit for bit the same (tests/test_trainer.py checks them against the
+    agents built op by op; BENCHMARKS.md, "The test suite's traces and the initial state's compile")."""
+    return {"xla_backend_optimization_level": 1} if backend == "cpu" else quick_compile_options(backend)
+
+
 # a copy of a tree on its device, in one program (op by op, each leaf shape compiled its own)
 _device_copy = jax.jit(lambda tree: jax.tree.map(jnp.copy, tree))
 
@@ -239,7 +248,7 @@ class Experiment:
 
     def _built(self, lowered, keys):
         """The state that ``lowered`` (``_init_lowered(keys)``) computes: compiled, run, placed."""
-        return self._place(lowered.compile(quick_compile_options(jax.default_backend()))(keys))
+        return self._place(lowered.compile(init_compile_options(jax.default_backend()))(keys))
 
     def state_shapes(self):
         """The shapes and dtypes of ``initial_state()``, traced but not compiled or run."""

@@ -83,6 +83,14 @@ def params_axis(params: SimParams):
     return 0 if jnp.ndim(params.kp) == 1 else None
 
 
+# ``mjx.step`` as a jitted function of its own, the model one of its arguments: every program that
+# steps the physics (a training chunk, an evaluation's rollout, the E2E env) traces MJX's Python
+# once per model structure and process and reuses the jaxpr, and its batched form, afterwards.
+# The call boundary changes the compiled program's round-off, not its arithmetic (BENCHMARKS.md,
+# "The test suite's traces and the initial state's compile").
+_mjx_step = jax.jit(mjx.step)
+
+
 class Simulator:
     """MJX engine for a ``SimConfig``.
 
@@ -160,7 +168,7 @@ class Simulator:
             data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap_pos,
                                       time=p.time, ctrl=ctrl.astype(p.qpos.dtype))
             model = self.model if perturbation is None else self.perturbed_model(perturbation)
-            new = mjx.step(model, data)
+            new = _mjx_step(model, data)
             return Physics(*(x.astype(old.dtype) for x, old in zip(
                 (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
 
