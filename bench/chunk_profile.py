@@ -43,7 +43,7 @@ from jumpjax.runs import xla_cache  # noqa: E402
 from jumpjax.runs.run_config import make_config, sweep_grid  # noqa: E402
 from update_cost import split  # noqa: E402  the updates' time from a run without them
 
-PARTS = ("updates", "refill", "physics", "harvest")  # the named scopes, innermost first ("updates" is inside "harvest")
+PARTS = ("updates", "refill", "physics", "harvest")  # the named scopes (checked in this order: "updates" was inside "harvest" before 2026-12-24)
 
 
 def op_names(hlo_text: str) -> dict[str, str]:

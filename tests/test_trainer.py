@@ -99,6 +99,55 @@ def test_one_agent_runs_without_vmap_so_its_per_agent_cond_stays_a_cond():
         assert ("cond" in primitives) == (agents == 1), primitives
 
 
+def test_agents_due_different_update_counts_make_exactly_their_own_steps():
+    """The updates' loop of A agents (``trainer._learn``: the steps that every agent is due as a
+    plain loop of vmapped steps, the rest masked) equals ``vmap`` of each agent's own loop of its
+    own count, bit for bit, and to round-off each agent's steps made alone, one by one: step i with
+    the key fold_in(update_key, i). An agent due no step keeps its state and its losses (NaN here)."""
+    cfg = make_config("tiny", ["td3.hidden=8", "td3.batch_size=16"])
+    counts = np.array([3, 0, 5], np.int32)
+    rng = np.random.default_rng(0)
+    example = trainer._example_transition(cfg)
+
+    def buffer():  # 40 transitions of 64
+        data = {k: rng.uniform(-1, 1, (40,) + v.shape).astype(np.float32) for k, v in example.items()}
+        return trainer.replay.insert(trainer.replay.init_buffer(64, example), dict(data, done=np.ones(40, np.float32)))
+
+    stack = lambda trees: jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+    init = jax.jit(jax.vmap(lambda key: td3.init(key, cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM)))
+    seeds = jnp.stack([jax.random.PRNGKey(s) for s in range(3)])
+    agents = init.lower(seeds).compile(experiment_module.init_compile_options(jax.default_backend()))(seeds)
+    buffers = stack([buffer() for _ in range(3)])
+    hps = stack([trainer.make_hparams(cfg)] * 3)
+    keys = jnp.stack([jax.random.PRNGKey(10 + k) for k in range(3)])
+    nan = jnp.full(3, jnp.nan, jnp.float32)
+    losses = dict(critic_loss=nan, actor_loss=nan, q_mean=nan)
+    learn = jax.jit(lambda *a: trainer._learn(cfg, *a))
+    got = learn(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+
+    def own_loop(agent, buffer, hp, n, key, loss):  # vmap of this: each agent's loop of its own count
+        step = lambda i, c: trainer.gradient_step(c[0], buffer, jax.random.fold_in(key, i), cfg, hp)
+        return jax.lax.fori_loop(0, n, step, (agent, loss))
+    expected = jax.jit(jax.vmap(own_loop))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    for (path, a), b in zip(jax.tree_util.tree_flatten_with_path(expected)[0], jax.tree.leaves(got), strict=True):
+        np.testing.assert_array_equal(np.asarray(b), np.asarray(a), err_msg=jax.tree_util.keystr(path))
+
+    one_step = jax.jit(lambda a, b, k, h: trainer.gradient_step(a, b, k, cfg, h))
+    for k, n in enumerate(counts):
+        take = lambda tree: jax.tree.map(lambda x: x[k], tree)
+        agent, loss = take(agents), take(losses)
+        for i in range(n):
+            agent, loss = one_step(agent, take(buffers), jax.random.fold_in(keys[k], i), take(hps))
+        for a, b in zip(jax.tree.leaves((agent, loss)), jax.tree.leaves(take(got)), strict=True):
+            np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-6)
+        assert int(take(got)[0].step) == n
+    assert np.isnan(float(got[1]["critic_loss"][1])) and np.isfinite(float(got[1]["critic_loss"][2]))
+    # one agent: its loop alone, without vmap (per_agent's rule)
+    alone = learn(*jax.tree.map(lambda x: x[2:], (agents, buffers, hps, jnp.asarray(counts), keys, losses)))
+    for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(got), strict=True):
+        np.testing.assert_allclose(np.asarray(a)[0], np.asarray(b)[2], rtol=1e-5, atol=1e-6)
+
+
 def test_training_updates_never_read_the_target_networks():
     """GRL's transitions are all terminal, so ``trainer.gradient_step`` regresses the critic onto
     the reward alone: target networks poisoned with NaN change nothing, and the critic's first

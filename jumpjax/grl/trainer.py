@@ -171,11 +171,10 @@ def _refill(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
     return state, update_key
 
 
-def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict,
-                       useful, update_key, demos: Demonstrations | None = None):
-    """Steps 3 and 4 of an iteration, for one agent, after the physics (``useful`` of its steps):
-    harvest up to ``end`` episodes into the buffer (a masked insert of a variable count, fixed
-    shape), then run the updates due (each with a behaviour-cloning batch of ``demos`` if given)."""
+def _harvest(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams, end, sums: dict, useful):
+    """Step 3 of an iteration, for one agent, after the physics (``useful`` of its steps): harvest
+    up to ``end`` episodes into the buffer (a masked insert of a variable count, fixed shape).
+    Returns (state, sums, the gradient steps now due)."""
     tc = cfg.train
     c0 = jnp.asarray(cfg.sim.c0, dtype=jnp.result_type(float))
     observe = Observation.of(cfg)
@@ -192,23 +191,46 @@ def _harvest_and_learn(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hp
     episodes = state.episodes + jnp.sum(take, dtype=jnp.int32)
     slots = slots._replace(index=jnp.where(take, pool.EMPTY, slots.index))
     n_updates = updates_due(episodes, cfg, hp.train) - updates_due(state.episodes, cfg, hp.train)
-
-    update = lambda i, carry: gradient_step(carry[0], buffer, jax.random.fold_in(update_key, i), cfg, hp, demos)
-    with jax.named_scope("updates"):
-        agent, losses = jax.lax.fori_loop(0, n_updates, update, (state.agent, sums["losses"]))
-    extra = {} if demos is None else dict(demo_gap=demo_gap(agent.actor_params, demos, cfg))
     rpe = metrics.rpe(records.c_end, jump_targets, c0)
     per_jump = dict(reward=records.reward, distance=records.distance, rpe=rpe, feasible=rpe <= metrics.FEASIBLE_RPE,
                     touchdown=records.touchdown, aborted=records.aborted, singular=records.singular,
                     nonfinite=records.nonfinite | ~valid_action, landing=records.landing,
                     **dict(zip(COST_LOGS, reward.weighted(records.costs, hp.sim.weights))))
     sums = dict(
-        {k: sums[k] + jnp.sum(jnp.where(take, v, 0), dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
-         for k, v in per_jump.items()},
+        sums, **{k: sums[k] + jnp.sum(jnp.where(take, v, 0), dtype=jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+                 for k, v in per_jump.items()},
         harvested=sums["harvested"] + jnp.sum(take, dtype=jnp.int32), updates=sums["updates"] + n_updates,
         useful_steps=sums["useful_steps"] + useful, computed_steps=sums["computed_steps"] + take.shape[0] * tc.pool_steps,
-        iterations=sums["iterations"] + 1, losses=losses, **extra)
-    return state.replace(agent=agent, buffer=buffer, episodes=episodes, slots=slots), sums
+        iterations=sums["iterations"] + 1)
+    return state.replace(buffer=buffer, episodes=episodes, slots=slots), sums, n_updates
+
+
+def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, hps: Hparams, n_updates,
+           update_keys, losses, demos: Demonstrations | None = None):
+    """Step 4 of an iteration: each agent's ``n_updates`` gradient steps (everything stacked on a
+    leading axis A), its step i on a batch of its buffer with the key ``fold_in(update_key, i)``.
+    Returns (the agents' TD3 states, their last losses: ``losses`` where an agent made no step).
+
+    One agent runs its loop without ``vmap``. For A agents, ``vmap`` of a loop whose trip count
+    differs per agent is a loop whose every step selects each leaf of every agent's state by a
+    per-agent flag; so the steps that all agents are due run as a plain loop of vmapped steps, and
+    only the rest (up to the most due) with that mask. Each agent makes the same steps with the
+    same keys either way."""
+    def step(agent, buffer, key, hp, i):
+        return gradient_step(agent, buffer, jax.random.fold_in(key, i), cfg, hp, demos)
+
+    if n_updates.shape[0] == 1:
+        buffer, key, hp, carry = jax.tree.map(lambda x: x[0], (buffers, update_keys, hps, (agents, losses)))
+        carry = jax.lax.fori_loop(0, n_updates[0], lambda i, c: step(c[0], buffer, key, hp, i), carry)
+        return jax.tree.map(lambda x: x[None], carry)
+    steps = jax.vmap(step, in_axes=(0, 0, 0, 0, None))
+    everyone = lambda i, c: steps(c[0], buffers, update_keys, hps, i)
+
+    def some(i, carry):
+        new, due = steps(carry[0], buffers, update_keys, hps, i), i < n_updates
+        return jax.tree.map(lambda n, o: jnp.where(due.reshape(due.shape + (1,) * (n.ndim - 1)), n, o), new, carry)
+    carry = jax.lax.fori_loop(0, jnp.min(n_updates), everyone, (agents, losses))
+    return jax.lax.fori_loop(jnp.min(n_updates), jnp.max(n_updates), some, carry)
 
 
 def gradient_step(agent: td3.TD3State, buffer: replay.ReplayBuffer, key, cfg: RunConfig, hp: Hparams,
@@ -228,14 +250,20 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
     """One pool iteration of every agent (leading axis A): refill the free slots, advance all
     A x B slots K steps as one flat batch of jumps, harvest up to ``end`` episodes, run the updates
     due. The per-agent steps are vmapped (``per_agent``: one agent is not); the physics is not vmapped
-    over agents (``pool.advance``)."""
+    over agents (``pool.advance``), nor is the updates' loop (``_learn``)."""
     with jax.named_scope("refill"):  # the scopes name the parts of a profile (bench/chunk_profile.py)
         states, update_keys = per_agent(lambda s, h: _refill(sim, cfg, s, h), states, hps)
     with jax.named_scope("physics"):
         slots, useful = pool.advance(sim, hps.sim, states.slots, cfg.train.pool_steps)
-    learn = lambda s, h, sm, u, k: _harvest_and_learn(sim, cfg, s, h, end, sm, u, k, demos)
-    with jax.named_scope("harvest"):  # and, inside it, "updates"
-        return per_agent(learn, states.replace(slots=slots), hps, sums, useful, update_keys)
+    with jax.named_scope("harvest"):
+        states, sums, n_updates = per_agent(lambda s, h, sm, u: _harvest(sim, cfg, s, h, end, sm, u),
+                                            states.replace(slots=slots), hps, sums, useful)
+    with jax.named_scope("updates"):
+        agents, losses = _learn(cfg, states.agent, states.buffer, hps, n_updates, update_keys, sums["losses"], demos)
+    sums = dict(sums, losses=losses)
+    if demos is not None:
+        sums["demo_gap"] = per_agent(lambda a: demo_gap(a.actor_params, demos, cfg), agents)
+    return states.replace(agent=agents), sums
 
 
 def per_agent(f, *stacked):
