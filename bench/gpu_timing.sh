@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 8's wall-clock bars on one GPU machine, in one device call (run after the wheel install):
 #
-#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, flags_ab, throughput, ik_ab, seeds8 (default cold_warm,throughput,seeds8)
+#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, flags_ab, throughput, ik_ab, chunk_profile, seeds8
+#                                    # (default cold_warm,throughput,seeds8)
 #
 #   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
 #               XLA cache folder (cold), then again with the same folder (warm); wall clock of each
@@ -16,6 +17,9 @@
 #   ik_ab       the pool in fast mode over $POOL (default 32768:10,5000:10) with the numeric IK as one
 #               Pallas kernel (JUMPJAX_IK_KERNEL=triton, the GPU default) and as the XLA loop (xla),
 #               one process each, in turn on the same machine
+#   chunk_profile  bench/chunk_profile.py for $PRESET: agents $PROFILE_AGENTS (default 1,8) from
+#               $PROFILE_START (default 5000) episodes over a window of $PROFILE_WINDOW (default 1000;
+#               on an H100 1,000 took about 170 s with both cold compiles, 5,000 did not finish in 400 s)
 #   seeds8      8 seeds in one program against 8 single runs one after another (the ratio printed last), all with
 #               $SEEDS8_EPISODES episodes (default 12000) and one warm cache (the singles share it
 #               from the first); wall clock of each process.
@@ -75,6 +79,10 @@ case ",$parts," in *,ik_ab,*)
     timed "throughput_$k" env JUMPJAX_IK_KERNEL=$k python3 bench/throughput.py --modes fast --pool "${POOL:-32768:10,5000:10}" \
       --c-jumps 0 --repeats 3 --out "$out/throughput_$k.json"
   done ;;
+esac
+case ",$parts," in *,chunk_profile,*)
+  timed chunk_profile python3 -u bench/chunk_profile.py --preset "$preset" --agents "${PROFILE_AGENTS:-1,8}" \
+    --start "${PROFILE_START:-5000}" --window "${PROFILE_WINDOW:-1000}" --cache-dir /tmp/xla-prof --out "$out/profile.json" ;;
 esac
 case ",$parts," in *,seeds8,*)
   n=${SEEDS8_EPISODES:-12000}
