@@ -9,6 +9,7 @@ import optax
 import pytest
 
 from jumpjax.agents import td3
+from jumpjax.grl.experiment import init_compile_options
 from jumpjax.grl import trainer
 from jumpjax.runs.run_config import apply_overrides, from_dict, make_config, to_dict
 
@@ -70,7 +71,8 @@ def reference_critic_step(state, batch, lr, discount):
     return jax.tree.map(lambda p, d: p - lr * d, critic, direction)
 
 
-_init = jax.jit(td3.init, static_argnums=(1, 2, 3))
+# compiled as the trainer compiles its initial state (LLVM -O1 on the CPU: the same bits, 4-6x faster to compile)
+_init = jax.jit(td3.init, static_argnums=(1, 2, 3), compiler_options=init_compile_options(jax.default_backend()))
 _values = jax.jit(td3.critic_values, static_argnums=3)
 _update = jax.jit(td3.update, static_argnums=3)
 

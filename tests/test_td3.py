@@ -12,6 +12,7 @@ import optax
 import pytest
 
 from jumpjax.agents import td3
+from jumpjax.grl.experiment import init_compile_options
 
 pytestmark = pytest.mark.cpu_seconds(65)  # scheduling only (conftest.py)
 
@@ -28,7 +29,8 @@ OBS_DIM, ACT_DIM = 6, 5  # the GRL task's sizes: (c0, c_tg) -> 5 numbers
 # TD3Config is a static argument, like every static config section.
 update = jax.jit(td3.update, static_argnums=3)
 td_target = jax.jit(td3.td_target, static_argnums=3)
-_init = jax.jit(td3.init, static_argnums=(1, 2, 3))
+# compiled as the trainer compiles its initial state (LLVM -O1 on the CPU: the same bits, 4-6x faster to compile)
+_init = jax.jit(td3.init, static_argnums=(1, 2, 3), compiler_options=init_compile_options(jax.default_backend()))
 
 
 @functools.cache
