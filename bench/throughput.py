@@ -106,6 +106,9 @@ MODES = {  # name: SimConfig overrides
     "accurate-closed": {"ik": "closed_form"},
     "fast": FAST_SOLVER,  # float32, Newton 3, line search 1: the training mode
     "fast-closed": {**FAST_SOLVER, "ik": "closed_form"},
+    # MJX's CG solver, no Cholesky per iteration: at 6 / 3 iterations it replays the authors' jumps as the fast mode
+    # does (BENCHMARKS.md, "MJX's CG solver"); not validated for training
+    "fast-cg": {**FAST_SOLVER, "solver": "cg", "solver_iterations": 6, "ls_iterations": 3},
     "newton1": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},  # too coarse (BENCHMARKS.md)
 }
 

@@ -193,6 +193,22 @@ def test_platform_size_and_invalid_config():
         SimConfig(action_ranges=((1.0, 0.2),) * 5)
 
 
+
+def test_solver_choice_reaches_the_mjx_model_only_and_the_accurate_settings_reset_it():
+    """``sim.solver`` picks MJX's constraint solver (an experiment for the fast mode); MuJoCo C keeps
+    the MJCF's Newton, the accurate settings (evaluation, parity) are Newton whatever it says, and a
+    solver MJX does not have gets a clear error."""
+    newton, cg = mujoco.mjtSolver.mjSOL_NEWTON, mujoco.mjtSolver.mjSOL_CG
+    monopod = load(SimConfig(solver="cg", solver_iterations=6, ls_iterations=2))
+    model = monopod.mjx_model()
+    assert (int(model.opt.solver), int(model.opt.iterations), int(model.opt.ls_iterations)) == (int(cg), 6, 2)
+    assert monopod.model.opt.solver == newton and monopod.model.opt.iterations == 100  # MuJoCo C's model
+    assert int(load(SimConfig()).mjx_model().opt.solver) == int(newton)
+    accurate = SimConfig(solver="cg", float64=False).accurate()
+    assert (accurate.solver, accurate.float64, accurate.solver_iterations) == ("newton", True, 4)
+    with pytest.raises(ValueError, match="sim.solver must be one of"):
+        SimConfig(solver="pgs")
+
 # MJX against MuJoCo C: the same MJCF, controller and episode logic, the same actions.
 #
 # MuJoCo C runs the MJCF's accurate solver (Newton, 100 iterations); MJX runs the accurate

@@ -26,10 +26,10 @@ PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 
 # cheapest training setting whose physics matches ACCURATE on the authors' 100k actions
 # (BENCHMARKS.md, "Fast-mode solver settings"): float32 is harmless, one Newton iteration is not
 # (median landing gap to Gazebo 5.0 cm against 2.7, 128 feasible against 184 on every 2nd target).
-ACCURATE_SOLVER = dict(float64=True, solver_iterations=4, ls_iterations=4)
-FAST_SOLVER = dict(float64=False, solver_iterations=3, ls_iterations=1)
+ACCURATE_SOLVER = dict(float64=True, solver="newton", solver_iterations=4, ls_iterations=4)
+FAST_SOLVER = dict(float64=False, solver="newton", solver_iterations=3, ls_iterations=1)
 
-CHOICES = dict(ik=("numeric", "closed_form"), friction_cone=("elliptic", "pyramidal"),
+CHOICES = dict(solver=("newton", "cg"), ik=("numeric", "closed_form"), friction_cone=("elliptic", "pyramidal"),
                platform_anchor=("centre", "top"), start=("reference", "touching"),
                liftoff_velocity=("base", "com"))
 
@@ -43,7 +43,11 @@ class SimConfig:
     costs_on_measured: bool = False  # joint-range / torque costs on measured q, applied tau
     full_gravity_compensation: bool = False  # also compensate the leg links' own weight
     soft_limits: bool = True  # Gazebo's safety-controller effort envelope (reference §2)
-    solver_iterations: int = 4  # MJX Newton iterations (MuJoCo C keeps the MJCF's 100)
+    # MJX's constraint solver: "newton" (the MJCF's, and MuJoCo C's); "cg" needs no Cholesky factorisation per
+    # iteration (on a GPU one cuSOLVER call per Newton step: BENCHMARKS.md, "The chunk's profile on one H100").
+    # An experiment for the fast mode, not validated for training
+    solver: str = "newton"
+    solver_iterations: int = 4  # MJX solver iterations (MuJoCo C keeps the MJCF's 100)
     ls_iterations: int = 4  # MJX line-search iterations
     float64: bool = True  # MJX in float64 (needs jax_enable_x64); float32 diverges on some jumps
     timeout: float = 2.0  # episode timeout after release [s]
@@ -84,7 +88,7 @@ class SimConfig:
         return perturbation.parse_ranges(self.randomize)
 
     def accurate(self) -> "SimConfig":
-        """The same robot with the accurate solver settings (float64, Newton 4/4): evaluation and
+        """The same robot with the accurate solver settings (float64, Newton 4/4, whatever ``solver`` says): evaluation and
         the MJX-vs-MuJoCo C parity use these, whatever a fast training mode trains with."""
         return dataclasses.replace(self, **ACCURATE_SOLVER)
 

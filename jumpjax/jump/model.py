@@ -82,6 +82,7 @@ class Monopod:
         from mujoco import mjx
 
         fast = copy.copy(self.model)  # MjModel copies are deep
+        fast.opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[self.cfg.solver]
         fast.opt.iterations = self.cfg.solver_iterations
         fast.opt.ls_iterations = self.cfg.ls_iterations
         return mjx.put_model(fast)
