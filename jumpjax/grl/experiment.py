@@ -123,8 +123,9 @@ def init_compile_options(backend: str) -> dict | None:
     """XLA options for the initial state's program, which runs once: ``quick_compile_options``,
     and on the CPU LLVM's -O1. At the default -O2 LLVM spends 6-12 s on the networks' random
     initialisers (threefry and the truncated normal), at -O1 1.5-2 s, and the agents' networks,
-    buffers and keys come out bit for bit the same (tests/test_trainer.py checks them against the
-    agents built op by op; BENCHMARKS.md, "The test suite's traces and the initial state's compile")."""
+    buffers and keys come out bit for bit the same, the empty slots' placeholder plans to round-off
+    (tests/test_trainer.py checks both against the agents built op by op; BENCHMARKS.md, "The test
+    suite's traces and the initial state's compile")."""
     return {"xla_backend_optimization_level": 1} if backend == "cpu" else quick_compile_options(backend)
 
 

@@ -88,8 +88,9 @@ class SimConfig:
         return perturbation.parse_ranges(self.randomize)
 
     def accurate(self) -> "SimConfig":
-        """The same robot with the accurate solver settings (float64, Newton 4/4, whatever ``solver`` says): evaluation and
-        the MJX-vs-MuJoCo C parity use these, whatever a fast training mode trains with."""
+        """The same robot with the accurate solver settings (float64, Newton 4/4, whatever ``solver``
+        says): evaluation and the MJX-vs-MuJoCo C parity use these, whatever a fast training mode
+        trains with."""
         return dataclasses.replace(self, **ACCURATE_SOLVER)
 
     def fast(self) -> "SimConfig":

@@ -78,7 +78,7 @@ class Monopod:
         return d
 
     def mjx_model(self):
-        """The MJX model with the fast solver settings of ``cfg``."""
+        """The MJX model with the solver settings of ``cfg`` (solver, iterations, line search)."""
         from mujoco import mjx
 
         fast = copy.copy(self.model)  # MjModel copies are deep
