@@ -51,7 +51,7 @@ NOISE_DECAY_UPDATES2 = {**NOISE_DECAY, "train.updates_per_episode": 2.0}
 BEST = {"td3.critic_layernorm": True, **NOISE_DECAY}
 
 # The accurate solver settings (= jumpjax.jump.config.ACCURATE_SOLVER): float64, Newton 4, line search 4.
-ACCURATE = {"sim.float64": True, "sim.solver_iterations": 4, "sim.ls_iterations": 4}
+ACCURATE = {"sim.float64": True, "sim.solver": "newton", "sim.solver_iterations": 4, "sim.ls_iterations": 4}
 
 # Training targets over the test grid's extent (the reference's cylinder is r <= 0.65, z <= 0.5).
 GRID_EXTENT = {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}
