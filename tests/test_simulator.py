@@ -208,6 +208,10 @@ def test_solver_choice_reaches_the_mjx_model_only_and_the_accurate_settings_rese
     assert (accurate.solver, accurate.float64, accurate.solver_iterations) == ("newton", True, 4)
     with pytest.raises(ValueError, match="sim.solver must be one of"):
         SimConfig(solver="pgs")
+    # the throughput bench's CG mode is the setting that replays the authors' jumps as the fast mode (BENCHMARKS.md)
+    from conftest import load_bench
+    from jumpjax.jump.config import FAST_SOLVER
+    assert load_bench("throughput").MODES["fast-cg"] == dict(FAST_SOLVER, solver="cg", solver_iterations=6, ls_iterations=3)
 
 # MJX against MuJoCo C: the same MJCF, controller and episode logic, the same actions.
 #

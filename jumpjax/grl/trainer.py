@@ -219,10 +219,9 @@ def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, h
     def step(agent, buffer, key, hp, i):
         return gradient_step(agent, buffer, jax.random.fold_in(key, i), cfg, hp, demos)
 
-    if n_updates.shape[0] == 1:
-        buffer, key, hp, carry = jax.tree.map(lambda x: x[0], (buffers, update_keys, hps, (agents, losses)))
-        carry = jax.lax.fori_loop(0, n_updates[0], lambda i, c: step(c[0], buffer, key, hp, i), carry)
-        return jax.tree.map(lambda x: x[None], carry)
+    if n_updates.shape[0] == 1:  # per_agent runs one agent as itself
+        own_loop = lambda a, b, k, h, n, l: jax.lax.fori_loop(0, n, lambda i, c: step(c[0], b, k, h, i), (a, l))
+        return per_agent(own_loop, agents, buffers, update_keys, hps, n_updates, losses)
     steps = jax.vmap(step, in_axes=(0, 0, 0, 0, None))
     everyone = lambda i, c: steps(c[0], buffers, update_keys, hps, i)
 
