@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 8's wall-clock bars on one GPU machine, in one device call (run after the wheel install):
 #
-#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, flags_ab, throughput, ik_ab, chunk_profile, seeds8
+#   bench/gpu_timing.sh [PARTS]      # PARTS: comma list of cold_warm, flags_ab, throughput, throughput_flags, ik_ab, chunk_profile, seeds8
 #                                    # (default cold_warm,throughput,seeds8)
 #
 #   cold_warm   `train.py --preset $PRESET` (default fast), one seed, 100k episodes: first with a new
@@ -14,6 +14,8 @@
 #               flags do to the cold compile and to the training (compare with cold_warm's cold run)
 #   throughput  bench/throughput.py's pool at steady state, $MODES (default fast,accurate) over $POOL
 #               (default 32768:10,8192:10), no MuJoCo C baseline.
+#   throughput_flags  the pool in fast mode over $POOL once per entry of $FLAG_SETS (as flags_ab), one
+#               process each: what XLA flags (e.g. command buffers with WHILE,CONDITIONAL) do to the step
 #   ik_ab       the pool in fast mode over $POOL (default 32768:10,5000:10) with the numeric IK as one
 #               Pallas kernel (JUMPJAX_IK_KERNEL=triton, the GPU default) and as the XLA loop (xla),
 #               one process each, in turn on the same machine
@@ -73,6 +75,16 @@ esac
 case ",$parts," in *,throughput,*)
   timed throughput python3 bench/throughput.py --modes "${MODES:-fast,accurate}" --pool "${POOL:-32768:10,8192:10}" --c-jumps 0 \
     --repeats 3 --out "$out/throughput.json" ;;
+esac
+case ",$parts," in *,throughput_flags,*)
+  IFS='|' read -r -a flag_sets <<< "${FLAG_SETS:---xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE}"
+  i=0
+  for flags in "${flag_sets[@]}"; do
+    echo "| throughput, XLA_FLAGS=$flags | process wall | |" >> "$table"
+    timed "throughput_flags$i" env XLA_FLAGS="$flags" python3 bench/throughput.py --modes fast --pool "${POOL:-32768:10,8192:10}" \
+      --c-jumps 0 --repeats 3 --out "$out/throughput_flags$i.json"
+    i=$((i + 1))
+  done ;;
 esac
 case ",$parts," in *,ik_ab,*)
   for k in triton xla; do
