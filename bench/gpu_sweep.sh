@@ -21,7 +21,9 @@
 # program ends, while the next one trains; it is stopped at the deadline. EVAL_SIM="ik=numeric"
 # (space-separated FIELD=VALUE items) evaluates there with those SimConfig fields changed: a cell
 # trained on the closed-form IK, evaluated on the reference's numeric one; POLYAK=1 evaluates there
-# TD3's target actor too (eval.py --actor polyak, into eval_mujoco_polyak). CKPT=1 packs each agent's
+# TD3's target actor too (eval.py --actor polyak, into eval_mujoco_polyak). MJX_TARGETS (space-separated
+# target specs, e.g. results/cpu_quick_study/heldout_wide.csv) evaluates every finished program on each, in
+# accurate MJX on the GPU after the sweep (eval.py --accurate, into eval_<name>). CKPT=1 packs each agent's
 # last checkpoint into $OUT/checkpoints.tar. The device returns at most 8 files, so the study
 # comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it.
 set -u
@@ -62,6 +64,16 @@ else
   sweep "$@"
 fi
 touch "$study/.sweep_done"
+for spec in ${MJX_TARGETS:-}; do  # more validation sets, accurate MJX on the GPU, while MuJoCo C runs on the CPUs
+  name=$(basename "$spec" .csv | tr ':' '_')
+  for r in "$study"/*/result.json; do
+    d=$(dirname "$r"); [ -e "$r" ] && [ $(( end - $(date +%s) )) -ge 1 ] || continue
+    echo "[gpu_sweep] accurate MJX evaluation of $d on $spec"
+    timeout $(( end - $(date +%s) )) python3 eval.py "$d" --all-agents --accurate --engine mjx --targets "$spec" \
+      --out "$d/eval_$name" --no-progress > "$d/eval_$name.log" 2>&1
+    grep -v -i warp "$d/eval_$name.log" | tail -3
+  done
+done
 if [ -n "${watcher:-}" ]; then echo "[gpu_sweep] waiting for the MuJoCo C evaluations"; wait "$watcher"; fi
 (cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" -o -name actors.msgpack \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
 python3 bench/sweep.py summarise "$out" --out "$out/table.md" 2>&1 | grep --line-buffered -v -i warp
