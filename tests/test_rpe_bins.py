@@ -51,3 +51,26 @@ def test_missing_csvs_and_bad_radii_get_clear_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         bins.main([_write(tmp_path), "--radii", "0.4,0.2"])
     assert "ascending" in capsys.readouterr().err
+
+
+def test_bins_by_height_split_each_side_by_the_targets_z(tmp_path):
+    """--heights bins by z: two front targets at z 0.3 and one at z 0.45 (made up here), the z 0.6
+    one outside the masks; the band means are the agents' means of their own jumps in the band."""
+    bins = _module()
+    targets = np.array([[0.1, 0.0, 0.3], [0.5, 0.0, 0.45], [-0.1, 0.0, 0.3], [0.3, 0.0, 0.6]])
+    for agent, rpe in RPE.items():
+        with open(tmp_path / f"targets_ep100_agent{agent:03d}_mjx.csv", "w") as f:
+            w = csv.writer(f)
+            w.writerow(["target_x", "target_y", "target_z", "rpe"])
+            for t, e in zip(targets, rpe):
+                w.writerow([*t, e])
+    rows = {(r["side"], r["z_lo"]): r for r in bins.bins(bins.load_agents(str(tmp_path)), [0.2, 0.4, 0.5], by="height")}
+    low, high = rows["front", 0.2], rows["front", 0.4]
+    assert low["n"] == 2 and low["mean"] == pytest.approx(40.0) and low["share"] == pytest.approx(0.5)  # 0.50, 0.30
+    assert high["n"] == 2 and high["mean"] == pytest.approx(10.0) and high["within10"] == pytest.approx(0.5)  # 0.05, 0.15
+    assert rows["back", 0.2]["mean"] == pytest.approx(90.0) and rows["back", 0.4]["n"] == 0
+    assert "r_lo" not in low
+    with pytest.raises(ValueError, match="radius"):
+        bins.bins(bins.load_agents(str(tmp_path)), [0.2, 0.5], by="azimuth")
+    with pytest.raises(SystemExit):
+        bins.main([str(tmp_path), "--heights", "0.2,x"])
