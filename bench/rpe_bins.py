@@ -51,14 +51,14 @@ def bins(agents: list[dict[str, np.ndarray]], radii: list[float], by: str = "rad
     if by not in ("radius", "height"):
         raise ValueError(f"bins by 'radius' or 'height', not {by!r}")
     prefix = "r" if by == "radius" else "z"
-    radius = [np.hypot(a["target_x"], a["target_y"]) if by == "radius" else a["target_z"] for a in agents]
+    coordinate = [np.hypot(a["target_x"], a["target_y"]) if by == "radius" else a["target_z"] for a in agents]
     targets = [np.stack([a["target_x"], a["target_y"], a["target_z"]], 1) for a in agents]
     rows = []
     for side, mask_of in (("front", front_mask), ("back", back_mask)):
         side_masks = [np.asarray(mask_of(t)) for t in targets]
         for lo, hi in [(None, None)] + list(zip(radii[:-1], radii[1:])):
             means, pooled, shares = [], [], []
-            for a, r, side_mask in zip(agents, radius, side_masks):
+            for a, r, side_mask in zip(agents, coordinate, side_masks):
                 band = side_mask if lo is None else side_mask & (r >= lo) & (r < hi)
                 shares.append(band.sum() / max(side_mask.sum(), 1))
                 if band.any():

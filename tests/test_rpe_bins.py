@@ -54,8 +54,8 @@ def test_missing_csvs_and_bad_radii_get_clear_errors(tmp_path, capsys):
 
 
 def test_bins_by_height_split_each_side_by_the_targets_z(tmp_path):
-    """--heights bins by z: two front targets at z 0.3 and one at z 0.45 (made up here), the z 0.6
-    one outside the masks; the band means are the agents' means of their own jumps in the band."""
+    """--heights bins by z: one front target at z 0.3 and one at z 0.45, one back target at z 0.3,
+    the z 0.6 one outside the masks (made up here); each band's jumps are both agents' jumps there."""
     bins = _module()
     targets = np.array([[0.1, 0.0, 0.3], [0.5, 0.0, 0.45], [-0.1, 0.0, 0.3], [0.3, 0.0, 0.6]])
     for agent, rpe in RPE.items():
