@@ -25,7 +25,8 @@
 # target specs, e.g. results/cpu_quick_study/heldout_wide.csv) evaluates every finished program on each, in
 # accurate MJX on the GPU after the sweep (eval.py --accurate, into eval_<name>). CKPT=1 packs each agent's
 # last checkpoint into $OUT/checkpoints.tar. The device returns at most 8 files, so the study
-# comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it.
+# comes back packed as $OUT/study.tar.gz, with table.md and versions.txt beside it, and the final
+# actors (actors.msgpack of each program) as $OUT/actors.tar.
 set -u
 out=${OUT:-/tmp/out}/study; study=/tmp/study; mkdir -p "$out" "$study"
 rm -f "$study/.sweep_done"  # a machine kept warm keeps /tmp: an earlier call's mark would stop the MuJoCo C watcher at once
@@ -75,7 +76,10 @@ for spec in ${MJX_TARGETS:-}; do  # more validation sets, accurate MJX on the GP
   done
 done
 if [ -n "${watcher:-}" ]; then echo "[gpu_sweep] waiting for the MuJoCo C evaluations"; wait "$watcher"; fi
-(cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" -o -name actors.msgpack \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
+(cd "$study" && find . \( -name "*.csv" -o -name "*.json" -o -name "*.log" \) -not -path "*checkpoints*" | tar cf - -T - | tar xf - -C "$out") || true
+# the final actors (8.5 MB per 8 agents) in a tar of their own: a study.tar.gz with them went over the
+# device's return limit (2026-12-24), and a file over it is left out whole
+(cd "$study" && find . -name actors.msgpack | tar cf "${OUT:-/tmp/out}/actors.tar" -T -) || true
 python3 bench/sweep.py summarise "$out" --out "$out/table.md" 2>&1 | grep --line-buffered -v -i warp
 if [ "${CKPT:-0}" = 1 ]; then
   (cd "$study" && for a in */agent_*/checkpoints; do ls -d "$a"/* | sort -t/ -k4 -n | tail -1; done | tar cf "${OUT:-/tmp/out}/checkpoints.tar" -T -) || true
