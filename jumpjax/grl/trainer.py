@@ -226,8 +226,7 @@ def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, h
     everyone = lambda i, c: steps(c[0], buffers, update_keys, hps, i)
 
     def some(i, carry):
-        new, due = steps(carry[0], buffers, update_keys, hps, i), i < n_updates
-        return jax.tree.map(lambda n, o: jnp.where(due.reshape(due.shape + (1,) * (n.ndim - 1)), n, o), new, carry)
+        return pool.select(i < n_updates, steps(carry[0], buffers, update_keys, hps, i), carry)
     carry = jax.lax.fori_loop(0, jnp.min(n_updates), everyone, (agents, losses))
     return jax.lax.fori_loop(jnp.min(n_updates), jnp.max(n_updates), some, carry)
 
@@ -310,9 +309,7 @@ def train_chunk(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams
 
     def body(carry):
         running = carry[0].episodes < end
-        new = _iteration(sim, cfg, carry[0], hps, end, carry[1], demos)
-        keep = lambda n, o: jnp.where(running.reshape(running.shape + (1,) * (n.ndim - 1)), n, o)
-        return jax.tree.map(keep, new, carry)
+        return pool.select(running, _iteration(sim, cfg, carry[0], hps, end, carry[1], demos), carry)
 
     return jax.lax.while_loop(cond, body, (states, sums))
 

@@ -72,13 +72,18 @@ def free_ranks(slots: Slots):
     return free, jnp.cumsum(free, dtype=jnp.int32) - 1
 
 
+def select(mask, new, old):
+    """``new`` where ``mask`` holds, else ``old``, leaf by leaf over two pytrees whose leaves have
+    ``mask``'s shape as their leading axes (slots of a pool, agents of a program)."""
+    return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - mask.ndim)), n, o), new, old)
+
+
 def refill(sim: Simulator, params, slots: Slots, start, index, targets, actions, perturbations=None) -> Slots:
     """Restarts the slots where ``start`` holds, with episode ``index`` and its target and action
     (and, for domain randomisation, a batch of ``perturbations``; default nominal)."""
     fresh = jax.vmap(sim.reset, in_axes=(None, 0, 0, None if perturbations is None else 0))(
         params, targets, actions, perturbations)
-    pick = lambda new, old: jnp.where(start.reshape(start.shape + (1,) * (new.ndim - 1)), new, old)
-    return Slots(jax.tree.map(pick, fresh, slots.jumps), jnp.where(start, index, slots.index))
+    return Slots(select(start, fresh, slots.jumps), jnp.where(start, index, slots.index))
 
 
 def collect(sim: Simulator, params, targets, actions, slots: int, steps: int, stop=None):
