@@ -43,20 +43,23 @@ def load_agents(eval_dir: str) -> list[dict[str, np.ndarray]]:
     return agents
 
 
-def bins(agents: list[dict[str, np.ndarray]], radii: list[float], by: str = "radius") -> list[dict]:
-    """The table's rows: side x band of ``by`` ("radius": the ring radius, keys r_lo / r_hi;
-    "height": the target's z, keys z_lo / z_hi), with the band's share of its side's targets."""
+KEYS = {"radius": "r", "height": "z"}  # what a band is of -> its rows' keys (r_lo / r_hi, z_lo / z_hi)
+
+
+def bins(agents: list[dict[str, np.ndarray]], edges: list[float], by: str = "radius") -> list[dict]:
+    """The table's rows: side x band of ``by`` ("radius": the ring radius; "height": the target's
+    z), between ``edges``, with the band's share of its side's targets."""
     from jumpjax.task.targets import back_mask, front_mask
 
-    if by not in ("radius", "height"):
+    if by not in KEYS:
         raise ValueError(f"bins by 'radius' or 'height', not {by!r}")
-    prefix = "r" if by == "radius" else "z"
+    prefix = KEYS[by]
     coordinate = [np.hypot(a["target_x"], a["target_y"]) if by == "radius" else a["target_z"] for a in agents]
     targets = [np.stack([a["target_x"], a["target_y"], a["target_z"]], 1) for a in agents]
     rows = []
     for side, mask_of in (("front", front_mask), ("back", back_mask)):
         side_masks = [np.asarray(mask_of(t)) for t in targets]
-        for lo, hi in [(None, None)] + list(zip(radii[:-1], radii[1:])):
+        for lo, hi in [(None, None)] + list(zip(edges[:-1], edges[1:])):
             means, pooled, shares = [], [], []
             for a, r, side_mask in zip(agents, coordinate, side_masks):
                 band = side_mask if lo is None else side_mask & (r >= lo) & (r < hi)
@@ -82,16 +85,16 @@ def main(argv=None):
     args = parser.parse_args(argv)
     by, option, text = ("height", "--heights", args.heights) if args.heights else ("radius", "--radii", args.radii)
     try:
-        radii = [float(x) for x in text.split(",")]
+        edges = [float(x) for x in text.split(",")]
     except ValueError:
         parser.error(f"{option} needs comma-separated numbers, got {text!r}")
-    if len(radii) < 2 or any(b <= a for a, b in zip(radii, radii[1:])):
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
         parser.error(f"{option} needs >= 2 ascending edges, got {text!r}")
-    prefix = "r" if by == "radius" else "z"
+    prefix = KEYS[by]
     report = {}
     for eval_dir in args.eval_dirs:
         agents = load_agents(eval_dir)
-        report[eval_dir] = rows = bins(agents, radii, by)
+        report[eval_dir] = rows = bins(agents, edges, by)
         print(f"\n{eval_dir}: {len(agents)} agent(s), {agents[0]['rpe'].size} targets each")
         print(f"| side | {prefix} band (m) | share of side | jumps | mean RPE % (sd over agents) | median % | within 10 % |")
         print("|---|---|---|---|---|---|---|")
