@@ -32,8 +32,10 @@ METRICS = tuple(zip(sweep.METRICS, ("front RPE %", "back RPE %", "≤ 10 %")))
 
 def cell_of(run_dir: str) -> dict:
     """``bench/sweep.py``'s row of the one study cell in ``run_dir`` (its agents, grid and random
-    figures); a program of several cells is refused, since its agents are not one side."""
-    rows = sweep.collect(run_dir)
+    figures); a program of several cells is refused, since its agents are not one side. The check
+    is of the online actors, which the evaluations score by default: the rows of TD3's Polyak
+    actors (``eval_polyak``, ``eval_mujoco_polyak``) are left out."""
+    rows = [r for r in sweep.collect(run_dir) if r["actor"] == "online"]
     if len(rows) != 1:
         raise ValueError(f"{run_dir} holds {len(rows)} cells ({', '.join(r['cell'] for r in rows)}); "
                          "give one run directory per cell")

@@ -109,6 +109,7 @@ MODES = {  # name: SimConfig overrides
     # MJX's CG solver, no Cholesky per iteration: at 6 / 3 iterations it replays the authors' jumps as the fast mode
     # does (BENCHMARKS.md, "MJX's CG solver"); not validated for training
     "fast-cg": {**FAST_SOLVER, "solver": "cg", "solver_iterations": 6, "ls_iterations": 3},
+    "newton2": {"float64": False, "solver_iterations": 2, "ls_iterations": 1},
     "newton1": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},  # too coarse (BENCHMARKS.md)
 }
 

@@ -96,6 +96,19 @@ def test_a_program_of_several_cells_is_refused(tmp_path):
         fast_check.table([swept], [accurate])
 
 
+def test_the_polyak_actors_rows_are_not_a_second_cell(tmp_path):
+    """bench/gpu_sweep.sh's random-set evaluation also scores TD3's Polyak actors (eval_polyak):
+    the check reads the online actors' figures, not those."""
+    fast = make_run(tmp_path / "fast", FAST)
+    with open(os.path.join(fast, "eval_random.json")) as f:
+        random = json.load(f)
+    random["eval_polyak"] = dict(front_mean_rpe=[50.0] * 3, back_mean_rpe=[50.0] * 3, n_feasible=[1] * 3)
+    with open(os.path.join(fast, "eval_random.json"), "w") as f:
+        json.dump(random, f)
+    row = fast_check.cell_of(fast)
+    assert row["actor"] == "online" and fast_check.per_agent(row, "random (accurate MJX)") == FAST
+
+
 def test_a_directory_without_result_json_is_refused(tmp_path):
     proc = subprocess.run([sys.executable, os.path.join(ROOT, "bench", "fast_check.py"), "--fast", str(tmp_path),
                            "--accurate", str(tmp_path)], capture_output=True, text=True)
