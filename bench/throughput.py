@@ -107,10 +107,12 @@ MODES = {  # name: SimConfig overrides
     "fast": FAST_SOLVER,  # float32, Newton 3, line search 1: the training mode
     "fast-closed": {**FAST_SOLVER, "ik": "closed_form"},
     # MJX's CG solver, no Cholesky per iteration: at 6 / 3 iterations it replays the authors' jumps as the fast mode
-    # does (BENCHMARKS.md, "MJX's CG solver"); not validated for training
+    # does (BENCHMARKS.md, "MJX's CG solver"), and on an H100 it is 4.5 % slower than it; not validated for training
     "fast-cg": {**FAST_SOLVER, "solver": "cg", "solver_iterations": 6, "ls_iterations": 3},
+    # fewer Newton iterations: the contact solve is not converged, and `best` trained so scores 9 (2) and 17 (1) points
+    # worse front RPE in the accurate engine (BENCHMARKS.md, "The step's candidates"): for comparison only
     "newton2": {"float64": False, "solver_iterations": 2, "ls_iterations": 1},
-    "newton1": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},  # too coarse (BENCHMARKS.md)
+    "newton1": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},
 }
 
 

@@ -183,7 +183,8 @@ def test_cells_group_into_programs_by_their_static_overrides():
                "closed_form": {"sim.ik": "closed_form"}, "repeat1": {"train.target_repeat": 1},
                "updates2": {"train.updates_per_episode": 2.0}, "accurate": cells["accurate"],
                "lr_decay": {"td3.lr_final_scale": 0.1, "td3.lr_decay": sweep.RUN}, "batch1024": {"td3.batch_size": 1024},
-               "twin": {"td3.critic": "twin"},
+               "twin": {"td3.critic": "twin"}, "newton2": {"sim.solver_iterations": 2},
+               "newton1": {"sim.solver_iterations": 1},
                "cylinder": {"train.target_r_max": 0.78, "train.target_z_range": (0.25, 0.6)}}
     assert sorted(n for n in cells if n.startswith("layernorm_noise_decay_")) == sorted(
         f"layernorm_noise_decay_{k}" for k in changes)
