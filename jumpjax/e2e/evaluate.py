@@ -28,6 +28,7 @@ from jumpjax.jump.config import ACCURATE_SOLVER
 from jumpjax.jump.inputs import check_targets
 from jumpjax.jump.mujoco_c import map_in_processes, numpy_params
 from jumpjax.jump.model import load
+from jumpjax.jump.pool import select
 from jumpjax.task import metrics
 
 ENGINES = ("mjx", "mujoco")
@@ -54,8 +55,7 @@ def rollout_mjx(env: JumpEnv, act, actor, targets):
         state, record, recorded, k = carry
         state = vstep(state, act(actor, state.obs).astype(state.obs.dtype))
         first = (state.done > 0) & ~recorded
-        record = {key: jnp.where(first.reshape((-1,) + (1,) * (v.ndim - 1)), state.info["last"][key], v)
-                  for key, v in record.items()}
+        record = select(first, {key: state.info["last"][key] for key in record}, record)
         return state, record, recorded | first, k + 1
 
     _, record, recorded, _ = jax.lax.while_loop(cond, body, (state, record, jnp.zeros(targets.shape[0], bool), 0))
