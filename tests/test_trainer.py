@@ -600,6 +600,25 @@ def test_sweep_equals_separate_runs(tmp_path, swept):
     assert abs(both["mean_reward"][0] - both["mean_reward"][1]) > 1e-3 * abs(both["mean_reward"][1])
 
 
+def test_the_logs_count_the_update_steps_the_program_ran(swept, full_run):
+    """``program_update_steps``: the update steps of a chunk's loop, which runs as many per
+    iteration as the agent with the most due. One agent runs exactly its own; two agents run at
+    least the larger count, and fewer than both counts together whenever they update in the same
+    iterations (every chunk after the warm-up here), the same figure in both agents' rows."""
+    rows = [list(csv.DictReader(open(os.path.join(swept.run_dir, f"agent_{a:03d}", "metrics.csv")))) for a in range(2)]
+    learned = 0
+    for first, second in zip(*rows, strict=True):
+        ran, due = int(first["program_update_steps"]), (int(first["updates"]), int(second["updates"]))
+        assert ran == int(second["program_update_steps"]) and max(due) <= ran <= sum(due)
+        if min(due) > 0:
+            assert ran < sum(due), (ran, due)
+            learned += 1
+    assert learned >= 1
+    one = list(csv.DictReader(open(os.path.join(full_run[0].run_dir, "agent_000", "metrics.csv"))))
+    assert [int(r["program_update_steps"]) for r in one] == [int(r["updates"]) for r in one]
+    assert sum(int(r["updates"]) for r in one) > 0
+
+
 def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations(swept, demos_path):
     """td3.bc_weight swept in one program: a large weight pulls the actor's actions towards the
     demonstrated one (weight 0 is plain GRL: the sweep test). The logged gap is the one recomputed

@@ -258,7 +258,8 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
                                             states.replace(slots=slots), hps, sums, useful)
     with jax.named_scope("updates"):
         agents, losses = _learn(cfg, states.agent, states.buffer, hps, n_updates, update_keys, sums["losses"], demos)
-    sums = dict(sums, losses=losses)
+    # the update steps the program ran: as many as the agent with the most due (_learn's loop)
+    sums = dict(sums, losses=losses, update_steps=sums["update_steps"] + jnp.max(n_updates))
     if demos is not None:
         sums["demo_gap"] = per_agent(lambda a: demo_gap(a.actor_params, demos, cfg), agents)
     return states.replace(agent=agents), sums
@@ -298,7 +299,7 @@ def train_chunk(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams
     wide = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
     nan = jnp.float32(jnp.nan)
     sums = dict({k: jnp.zeros((), wide) for k in LOG_SUMS}, harvested=jnp.int32(0), updates=jnp.int32(0),
-                useful_steps=jnp.int32(0), computed_steps=jnp.int32(0), iterations=jnp.int32(0),
+                update_steps=jnp.int32(0), useful_steps=jnp.int32(0), computed_steps=jnp.int32(0), iterations=jnp.int32(0),
                 losses=dict(critic_loss=nan, actor_loss=nan, q_mean=nan),
                 **({} if demos is None else dict(demo_gap=nan)))
     sums = jax.tree.map(lambda x: jnp.broadcast_to(x, states.episodes.shape), sums)  # one set per agent
@@ -322,6 +323,11 @@ def summarize_logs(sums) -> dict:
                 episodes_harvested=np.asarray(sums["harvested"]), useful_steps=np.asarray(sums["useful_steps"]),
                 computed_steps=np.asarray(sums["computed_steps"]), iterations=np.asarray(sums["iterations"]),
                 **{k: np.asarray(v) for k, v in sums["losses"].items()})
+    # the program's update steps, the same for every agent: its loop runs the most due of any agent
+    # each iteration, so ÷ updates is what running the agents in lockstep costs (1 for one agent);
+    # the agent that ran every iteration of the chunk counted them all
+    steps = np.asarray(sums["update_steps"])
+    logs["program_update_steps"] = np.full(steps.shape, steps.max(initial=0))
     if "demo_gap" in sums:  # the last iteration's
         logs["demo_gap"] = np.asarray(sums["demo_gap"])
     return logs
