@@ -1,6 +1,7 @@
 """A model of the 8-agent program's update loop (BENCHMARKS.md, "The 8-seed program's training, part by part").
 
-Not a tool and not tested: the provenance of one figure. Each agent's pool is simulated as the
+Not a tool and not tested: the provenance of one figure. It was checked once against
+`metrics.csv`'s `program_update_steps` (results/cpu_quick_4seeds_update_steps/: 4 `quick` agents, B 125). Each agent's pool is simulated as the
 trainer runs it (B slots, K steps per iteration, the 1,280 warm-up episodes first, learned episodes
 only once those are harvested, harvests capped at the chunk's end, chunks in lockstep), with jump
 durations drawn from each agent's own `steps` column of a 100k `best` evaluation (MuJoCo C, the
@@ -8,7 +9,7 @@ durations drawn from each agent's own `steps` column of a 100k `best` evaluation
 the program runs, per iteration, as many update steps as the agent with the most due; this prints
 those executed steps against one agent's count, per chunk.
 
-  python results/h100_seeds8_12k_split/update_waves.py [B] [milestones]
+  python results/h100_seeds8_12k_split/update_waves.py [B] [milestones] [agents]
 """
 import csv
 import glob
@@ -23,7 +24,8 @@ files = sorted(glob.glob(os.path.join(HERE, "..", "h200_best_cylinder_1224", "*"
 durations = [np.array([int(r["steps"]) for r in csv.DictReader(gzip.open(f, "rt"))]) for f in files]
 B = int(sys.argv[1]) if len(sys.argv) > 1 else 5000
 milestones = [int(x) for x in (sys.argv[2] if len(sys.argv) > 2 else "5000,10000,12000").split(",")]
-K, WARM_UP, AGENTS = 10, 1280, 8
+K, WARM_UP = 10, 1280
+AGENTS = int(sys.argv[3]) if len(sys.argv) > 3 else 8
 rng = np.random.default_rng(0)
 
 
