@@ -2,6 +2,7 @@
 
 import collections
 import csv
+import dataclasses
 import json
 import os
 import pickle
@@ -148,6 +149,50 @@ def test_agents_due_different_update_counts_make_exactly_their_own_steps():
         np.testing.assert_allclose(np.asarray(a)[0], np.asarray(b)[2], rtol=1e-5, atol=1e-6)
 
 
+def test_sequential_agent_updates_make_each_agents_own_steps_unbatched():
+    """``train.agent_updates = "sequential"`` (the CPU's default): each agent's steps in turn, on its
+    own buffer gathered from the stack, are what that agent's own loop makes unbatched, bit for bit,
+    and what the vmapped loop makes to round-off; an agent due no step keeps its state. A value
+    other than the two is refused."""
+    cfg = make_config("tiny", ["td3.hidden=8", "td3.batch_size=16", "train.agent_updates=sequential"])
+    counts = np.array([3, 0, 5], np.int32)
+    rng = np.random.default_rng(1)
+    example = trainer._example_transition(cfg)
+
+    def buffer(n):  # n transitions of 64: the agents' buffers fill differently
+        data = {k: rng.uniform(-1, 1, (n,) + v.shape).astype(np.float32) for k, v in example.items()}
+        return trainer.replay.insert(trainer.replay.init_buffer(64, example), dict(data, done=np.ones(n, np.float32)))
+
+    stack = lambda trees: jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+    agents = stack([td3.init(jax.random.PRNGKey(s), cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM) for s in range(3)])
+    buffers = stack([buffer(n) for n in (40, 20, 64)])
+    hps = stack([trainer.make_hparams(cfg)] * 3)
+    keys = jnp.stack([jax.random.PRNGKey(10 + k) for k in range(3)])
+    nan = jnp.full(3, jnp.nan, jnp.float32)
+    losses = dict(critic_loss=nan, actor_loss=nan, q_mean=nan)
+    got = jax.jit(lambda *a: trainer._learn(cfg, *a))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+
+    def own_loop(agent, buffer, hp, n, key, loss):  # one agent's loop, unbatched (a single-agent run's)
+        step = lambda i, c: trainer.gradient_step(c[0], buffer, jax.random.fold_in(key, i), cfg, hp)
+        return jax.lax.fori_loop(0, n, step, (agent, loss))
+    own = jax.jit(own_loop)
+    for k, n in enumerate(counts):
+        take = lambda tree: jax.tree.map(lambda x: x[k], tree)
+        expected = own(take(agents), take(buffers), take(hps), n, keys[k], take(losses))
+        for (path, a), b in zip(jax.tree_util.tree_flatten_with_path(expected)[0], jax.tree.leaves(take(got)), strict=True):
+            np.testing.assert_array_equal(np.asarray(b), np.asarray(a), err_msg=f"agent {k} {jax.tree_util.keystr(path)}")
+        assert int(take(got)[0].step) == n
+    assert np.isnan(float(got[1]["critic_loss"][1]))
+    for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[1], agents)), jax.tree.leaves(jax.tree.map(lambda x: x[1], got[0]))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    vmapped = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, agent_updates="vmapped"))
+    batched = jax.jit(lambda *a: trainer._learn(vmapped, *a))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(got), strict=True):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="agent_updates must be 'vmapped' or 'sequential'"):
+        make_config("tiny", ["train.agent_updates=serial"])
+
+
 def test_training_updates_never_read_the_target_networks():
     """GRL's transitions are all terminal, so ``trainer.gradient_step`` regresses the critic onto
     the reward alone: target networks poisoned with NaN change nothing, and the critic's first
@@ -225,6 +270,10 @@ def test_gpu_presets_take_5000_slots_and_defer_their_evaluations_where_the_cpu_d
     assert (cpu.batch_jumps, cpu.chunk_episodes, cpu.eval_deferred) == (1000, 1000, False)
     assert not make_config(preset, ["train.eval_deferred=false"], backend="gpu").train.eval_deferred
     assert not make_config("quick", backend="gpu").train.eval_deferred  # a CPU preset keeps its own
+    # several agents' updates: vmapped on a GPU, in turn on a CPU (the CPU presets too, on either)
+    assert (gpu.agent_updates, cpu.agent_updates) == ("vmapped", "sequential")
+    assert make_config("quick", backend="gpu").train.agent_updates == "sequential"
+    assert make_config("tiny").train.agent_updates == "vmapped"  # the dataclass's default, which old run dirs load
     with pytest.raises(ValueError, match="eval_deferred"):
         make_config(preset, ["train.eval_deferred=maybe"])
 

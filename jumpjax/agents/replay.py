@@ -96,3 +96,11 @@ def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Any:
     i.e. zeros)."""
     idx = jax.random.randint(key, (batch_size,), 0, buffer.size)
     return jax.tree.map(lambda x: x[idx], buffer.data)
+
+
+def sample_of(buffers: ReplayBuffer, agent, key: jax.Array, batch_size: int) -> Any:
+    """``sample`` of buffer ``agent`` of a stack of buffers (every leaf with a leading agents axis):
+    the same draws and transitions, gathered from the stack in place, since slicing one buffer out
+    would copy it whole."""
+    idx = jax.random.randint(key, (batch_size,), 0, buffers.size[agent])
+    return jax.tree.map(lambda x: x[agent, idx], buffers.data)

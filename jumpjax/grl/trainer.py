@@ -222,6 +222,8 @@ def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, h
     if n_updates.shape[0] == 1:  # per_agent runs one agent as itself
         own_loop = lambda a, b, k, h, n, l: jax.lax.fori_loop(0, n, lambda i, c: step(c[0], b, k, h, i), (a, l))
         return per_agent(own_loop, agents, buffers, update_keys, hps, n_updates, losses)
+    if cfg.train.agent_updates == "sequential":
+        return _learn_in_turn(cfg, agents, buffers, hps, n_updates, update_keys, losses, demos)
     steps = jax.vmap(step, in_axes=(0, 0, 0, 0, None))
     everyone = lambda i, c: steps(c[0], buffers, update_keys, hps, i)
 
@@ -231,13 +233,31 @@ def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, h
     return jax.lax.fori_loop(jnp.min(n_updates), jnp.max(n_updates), some, carry)
 
 
+def _learn_in_turn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, hps: Hparams, n_updates,
+                   update_keys, losses, demos: Demonstrations | None = None):
+    """``_learn`` with ``train.agent_updates = "sequential"``: agent a's ``n_updates[a]`` steps, then
+    the next agent's, each agent unbatched as a single-agent run makes them (its delayed actor step
+    skipped when not due), on batches gathered from the stacked buffers in place."""
+    pick = lambda tree, a: jax.tree.map(lambda x: x[a], tree)
+    put = lambda tree, a, new: jax.tree.map(lambda x, y: x.at[a].set(y), tree, new)
+
+    def agent_steps(a, carry):
+        def step(i, c):
+            return gradient_step(c[0], buffers, jax.random.fold_in(update_keys[a], i), cfg, pick(hps, a), demos, agent_index=a)
+        agent, loss = jax.lax.fori_loop(0, n_updates[a], step, (pick(carry[0], a), pick(carry[1], a)))
+        return put(carry[0], a, agent), put(carry[1], a, loss)
+    return jax.lax.fori_loop(0, n_updates.shape[0], agent_steps, (agents, losses))
+
+
 def gradient_step(agent: td3.TD3State, buffer: replay.ReplayBuffer, key, cfg: RunConfig, hp: Hparams,
-                  demos: Demonstrations | None = None):
+                  demos: Demonstrations | None = None, agent_index=None):
     """One TD3 update on a batch sampled from ``buffer`` (and, with ``demos``, a behaviour-cloning
     batch). Every GRL transition ends its episode (done = 1), so the update is ``terminal``: the
-    target is the scaled reward, and the target networks are not evaluated. Returns (agent, losses)."""
+    target is the scaled reward, and the target networks are not evaluated. With ``agent_index``,
+    ``buffer`` is a stack of buffers and the batch is that agent's. Returns (agent, losses)."""
     sample_key, step_key = jax.random.split(key)
-    batch = replay.sample(buffer, sample_key, cfg.td3.batch_size)
+    batch = replay.sample(buffer, sample_key, cfg.td3.batch_size) if agent_index is None else \
+        replay.sample_of(buffer, agent_index, sample_key, cfg.td3.batch_size)
     demo = None if demos is None else demos.sample(  # the key stream of plain GRL is untouched
         jax.random.fold_in(step_key, DEMO_STREAM), cfg.td3.batch_size, Observation.of(cfg))
     return td3.update(agent, batch, step_key, cfg.td3, hp.td3, demo, terminal=True)
@@ -258,8 +278,10 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
                                             states.replace(slots=slots), hps, sums, useful)
     with jax.named_scope("updates"):
         agents, losses = _learn(cfg, states.agent, states.buffer, hps, n_updates, update_keys, sums["losses"], demos)
-    # the update steps the program ran: as many as the agent with the most due (_learn's loop)
-    sums = dict(sums, losses=losses, update_steps=sums["update_steps"] + jnp.max(n_updates))
+    # the update steps the program ran (_learn): vmapped, as many steps of all agents as the agent with the most
+    # due; sequential, every agent's own
+    ran = jnp.sum(n_updates, dtype=jnp.int32) if cfg.train.agent_updates == "sequential" else jnp.max(n_updates)
+    sums = dict(sums, losses=losses, update_steps=sums["update_steps"] + ran)
     if demos is not None:
         sums["demo_gap"] = per_agent(lambda a: demo_gap(a.actor_params, demos, cfg), agents)
     return states.replace(agent=agents), sums
@@ -323,9 +345,10 @@ def summarize_logs(sums) -> dict:
                 episodes_harvested=np.asarray(sums["harvested"]), useful_steps=np.asarray(sums["useful_steps"]),
                 computed_steps=np.asarray(sums["computed_steps"]), iterations=np.asarray(sums["iterations"]),
                 **{k: np.asarray(v) for k, v in sums["losses"].items()})
-    # the program's update steps, the same for every agent: its loop runs the most due of any agent
-    # each iteration, so ÷ updates is what running the agents in lockstep costs (1 for one agent);
-    # the agent that ran every iteration of the chunk counted them all
+    # the program's update steps, the same for every agent (the agent that ran every iteration of the
+    # chunk counted them all). Vmapped, its loop runs the most due of any agent each iteration, so
+    # ÷ updates is what running the agents in lockstep costs (1 for one agent); sequential, it is the
+    # agents' updates together
     steps = np.asarray(sums["update_steps"])
     logs["program_update_steps"] = np.full(steps.shape, steps.max(initial=0))
     if "demo_gap" in sums:  # the last iteration's

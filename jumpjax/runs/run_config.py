@@ -45,6 +45,12 @@ class TrainConfig:
     seed: int = 0
     deterministic: bool = False  # XLA's deterministic GPU ops (jumpjax/runs/determinism.py; train.py --deterministic)
     demonstrations: str = ""  # an oracle demonstration file (jumpjax/grl/demonstrations.py) for td3.bc_weight; "" none
+    # several agents' update steps (trainer._learn): "vmapped", all agents' steps in one batched loop that runs the
+    # most due of any agent (a GPU, launch-bound, runs 8 agents' steps in about 2.5 single ones); or "sequential",
+    # each agent's own steps in turn (a CPU computes a vmapped step of A agents at about A single ones' cost, masked
+    # or not, so it saves the steps the lockstep wastes). One agent runs its own loop either way. The CPU's
+    # presets and backend default: "sequential".
+    agent_updates: str = "vmapped"
 
     def __post_init__(self):
         for name in ("episodes", "batch_jumps", "pool_steps", "random_episodes", "target_repeat", "buffer_capacity",
@@ -55,6 +61,8 @@ class TrainConfig:
         for name in ("deterministic", "eval_deferred"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"train.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.agent_updates not in ("vmapped", "sequential"):
+            raise ValueError(f"train.agent_updates must be 'vmapped' or 'sequential', got {self.agent_updates!r}")
         if not isinstance(self.demonstrations, str):
             raise ValueError(f"train.demonstrations must be a file path or '', got {self.demonstrations!r}")
 
@@ -119,7 +127,8 @@ DR_RANGES = "mass=0.8:1.2,friction=0.5:1.0,kp=0.75:1.25,kd=0.75:1.25,delay=0:5,t
 # costliest part of a CPU jump) and B = 125 pool slots: at 12k episodes 61.5 +- 2.1 of 300 held-out
 # random targets within 10 % against 23.5 +- 0.7 at B = 500 and 19 +- 2.8 at B = 2000 (2 seeds
 # each, BENCHMARKS.md "Pool slots"), for 13 % more CPU time with 2 agents: fresher actions.
-CPU_STATICS = {"train.batch_jumps": 125, "train.chunk_episodes": 1000, "sim.ik": "closed_form", **FAST_SIM}
+CPU_STATICS = {"train.batch_jumps": 125, "train.chunk_episodes": 1000, "train.agent_updates": "sequential",
+               "sim.ik": "closed_form", **FAST_SIM}
 # best's learning settings (the "best" and "quick" presets): LayerNorm in the critic, the exploration
 # std decaying linearly from 0.4 to 0.1 over the run's learned episodes.
 BEST_LEARNING = {"td3.critic_layernorm": True, "td3.expl_noise_final": 0.1, "td3.expl_noise_decay": RUN}
@@ -163,7 +172,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 # RPE with 5000 (results/h100_paper_b5000) than with 1000 (results/h100_paper_b1000). A GPU also
 # defers the milestone evaluations: one accurate 726-jump rollout is latency-bound there, so five
 # of them together cost about what one costs.
-BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000, "train.eval_deferred": True}}
+BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000, "train.eval_deferred": True},
+                    "cpu": {"train.agent_updates": "sequential"}}
 
 _SECTIONS = {"train": ("train", "train_params"), "td3": ("td3", "td3_hparams"), "sim": ("sim", "sim_params")}
 
