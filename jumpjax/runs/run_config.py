@@ -171,7 +171,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 # 1000 (the batch loop is latency-bound there), and on one H100 the paper preset reached better
 # RPE with 5000 (results/h100_paper_b5000) than with 1000 (results/h100_paper_b1000). A GPU also
 # defers the milestone evaluations: one accurate 726-jump rollout is latency-bound there, so five
-# of them together cost about what one costs.
+# of them together cost about what one costs. A CPU makes several agents' updates one agent after another
+# (train.agent_updates): it pays for a masked vmapped step in full (BENCHMARKS.md, "the 8-seed program part by part").
 BACKEND_DEFAULTS = {"gpu": {"train.batch_jumps": 5000, "train.chunk_episodes": 5000, "train.eval_deferred": True},
                     "cpu": {"train.agent_updates": "sequential"}}
 
