@@ -470,6 +470,25 @@ def test_resume_is_bit_identical(tmp_path, full_run):
     assert [r.split(",")[0] for r in rows[1:]] == ["48", "96", "144"]
 
 
+def test_two_agents_updating_in_turn_resume_bit_identically(tmp_path):
+    """``train.agent_updates = "sequential"`` (the CPU's multi-seed default) in the whole training
+    loop: two seeds stopped at 96 episodes and resumed end with the state of the run straight
+    through, and the program's update steps are the two agents' own together."""
+    overrides = ["train.agent_updates=sequential"]
+    straight, _ = _run(tmp_path, "straight", overrides=overrides, seeds=(0, 1))
+    _run(tmp_path, "split", overrides=overrides, seeds=(0, 1), stop_after=96)
+    resumed, _ = _run(tmp_path, "split", resume=True)
+    assert resumed.cfg.train.agent_updates == "sequential"
+    for a, b in zip(_params(straight.state), _params(resumed.state), strict=True):
+        np.testing.assert_array_equal(a, b)
+    rows = [list(csv.DictReader(open(os.path.join(straight.run_dir, f"agent_{i:03d}", "metrics.csv")))) for i in range(2)]
+    for first, second in zip(*rows, strict=True):
+        assert int(first["program_update_steps"]) == int(first["updates"]) + int(second["updates"])
+    assert int(rows[0][-1]["updates"]) > 0
+    actor = lambda i: np.asarray(jax.tree.leaves(straight.state.agent.actor_params)[0][i])
+    assert not np.allclose(actor(0), actor(1))
+
+
 def test_a_run_resumed_on_a_chunk_loaded_from_the_program_cache_is_bit_identical(tmp_path, full_run, monkeypatch):
     """The training chunk traced, exported and stored, then loaded into a fresh program table
     (``program_cache``, what a warm ``train.py`` does) and resumed from a checkpoint, trains the
