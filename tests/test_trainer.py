@@ -100,36 +100,48 @@ def test_one_agent_runs_without_vmap_so_its_per_agent_cond_stays_a_cond():
         assert ("cond" in primitives) == (agents == 1), primitives
 
 
-def test_agents_due_different_update_counts_make_exactly_their_own_steps():
-    """The updates' loop of A agents (``trainer._learn``: the steps that every agent is due as a
-    plain loop of vmapped steps, the rest masked) equals ``vmap`` of each agent's own loop of its
-    own count, bit for bit, and to round-off each agent's steps made alone, one by one: step i with
-    the key fold_in(update_key, i). An agent due no step keeps its state and its losses (NaN here)."""
-    cfg = make_config("tiny", ["td3.hidden=8", "td3.batch_size=16"])
-    counts = np.array([3, 0, 5], np.int32)
-    rng = np.random.default_rng(0)
+def _three_agents(cfg, fills, seed):
+    """Three agents' stacked TD3 states (seeds 0-2), buffers of 64 slots holding ``fills``
+    transitions drawn with ``default_rng(seed)``, hyperparameters, update keys and NaN losses: the
+    inputs of ``trainer._learn``."""
+    rng = np.random.default_rng(seed)
     example = trainer._example_transition(cfg)
 
-    def buffer():  # 40 transitions of 64
-        data = {k: rng.uniform(-1, 1, (40,) + v.shape).astype(np.float32) for k, v in example.items()}
-        return trainer.replay.insert(trainer.replay.init_buffer(64, example), dict(data, done=np.ones(40, np.float32)))
+    def buffer(n):
+        data = {k: rng.uniform(-1, 1, (n,) + v.shape).astype(np.float32) for k, v in example.items()}
+        return trainer.replay.insert(trainer.replay.init_buffer(64, example), dict(data, done=np.ones(n, np.float32)))
 
     stack = lambda trees: jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
     init = jax.jit(jax.vmap(lambda key: td3.init(key, cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM)))
     seeds = jnp.stack([jax.random.PRNGKey(s) for s in range(3)])
     agents = init.lower(seeds).compile(experiment_module.init_compile_options(jax.default_backend()))(seeds)
-    buffers = stack([buffer() for _ in range(3)])
-    hps = stack([trainer.make_hparams(cfg)] * 3)
-    keys = jnp.stack([jax.random.PRNGKey(10 + k) for k in range(3)])
     nan = jnp.full(3, jnp.nan, jnp.float32)
-    losses = dict(critic_loss=nan, actor_loss=nan, q_mean=nan)
-    learn = jax.jit(lambda *a: trainer._learn(cfg, *a))
-    got = learn(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    return (agents, stack([buffer(n) for n in fills]), stack([trainer.make_hparams(cfg)] * 3),
+            jnp.stack([jax.random.PRNGKey(10 + k) for k in range(3)]), dict(critic_loss=nan, actor_loss=nan, q_mean=nan))
 
-    def own_loop(agent, buffer, hp, n, key, loss):  # vmap of this: each agent's loop of its own count
+
+def _own_loop(cfg):
+    """One agent's update loop of its own count, unbatched (a single-agent run's)."""
+    def own_loop(agent, buffer, hp, n, key, loss):
         step = lambda i, c: trainer.gradient_step(c[0], buffer, jax.random.fold_in(key, i), cfg, hp)
         return jax.lax.fori_loop(0, n, step, (agent, loss))
-    expected = jax.jit(jax.vmap(own_loop))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    return own_loop
+
+
+def test_agents_due_different_update_counts_make_exactly_their_own_steps():
+    """The updates' loop of A agents (``trainer._learn``: the steps that every agent is due as a
+    plain loop of vmapped steps, the rest masked) equals ``vmap`` of each agent's own loop of its
+    own count, bit for bit, and to round-off each agent's steps made alone, one by one: step i with
+    the key fold_in(update_key, i). An agent due no step keeps its state and its losses (NaN here).
+    The loop ran as many steps as the most due."""
+    cfg = make_config("tiny", ["td3.hidden=8", "td3.batch_size=16"])
+    counts = np.array([3, 0, 5], np.int32)
+    agents, buffers, hps, keys, losses = _three_agents(cfg, (40, 40, 40), seed=0)
+    learn = jax.jit(lambda *a: trainer._learn(cfg, *a))
+    *got, ran = learn(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    assert int(ran) == 5
+
+    expected = jax.jit(jax.vmap(_own_loop(cfg)))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
     for (path, a), b in zip(jax.tree_util.tree_flatten_with_path(expected)[0], jax.tree.leaves(got), strict=True):
         np.testing.assert_array_equal(np.asarray(b), np.asarray(a), err_msg=jax.tree_util.keystr(path))
 
@@ -144,7 +156,8 @@ def test_agents_due_different_update_counts_make_exactly_their_own_steps():
         assert int(take(got)[0].step) == n
     assert np.isnan(float(got[1]["critic_loss"][1])) and np.isfinite(float(got[1]["critic_loss"][2]))
     # one agent: its loop alone, without vmap (per_agent's rule)
-    alone = learn(*jax.tree.map(lambda x: x[2:], (agents, buffers, hps, jnp.asarray(counts), keys, losses)))
+    *alone, ran = learn(*jax.tree.map(lambda x: x[2:], (agents, buffers, hps, jnp.asarray(counts), keys, losses)))
+    assert int(ran) == 5
     for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(got), strict=True):
         np.testing.assert_allclose(np.asarray(a)[0], np.asarray(b)[2], rtol=1e-5, atol=1e-6)
 
@@ -152,30 +165,15 @@ def test_agents_due_different_update_counts_make_exactly_their_own_steps():
 def test_sequential_agent_updates_make_each_agents_own_steps_unbatched():
     """``train.agent_updates = "sequential"`` (the CPU's default): each agent's steps in turn, on its
     own buffer gathered from the stack, are what that agent's own loop makes unbatched, bit for bit,
-    and what the vmapped loop makes to round-off; an agent due no step keeps its state. A value
-    other than the two is refused."""
+    and what the vmapped loop makes to round-off; an agent due no step keeps its state, and the loop
+    ran every agent's steps. A value other than the two is refused."""
     cfg = make_config("tiny", ["td3.hidden=8", "td3.batch_size=16", "train.agent_updates=sequential"])
     counts = np.array([3, 0, 5], np.int32)
-    rng = np.random.default_rng(1)
-    example = trainer._example_transition(cfg)
+    agents, buffers, hps, keys, losses = _three_agents(cfg, (40, 20, 64), seed=1)  # the buffers fill differently
+    *got, ran = jax.jit(lambda *a: trainer._learn(cfg, *a))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    assert int(ran) == 8
 
-    def buffer(n):  # n transitions of 64: the agents' buffers fill differently
-        data = {k: rng.uniform(-1, 1, (n,) + v.shape).astype(np.float32) for k, v in example.items()}
-        return trainer.replay.insert(trainer.replay.init_buffer(64, example), dict(data, done=np.ones(n, np.float32)))
-
-    stack = lambda trees: jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
-    agents = stack([td3.init(jax.random.PRNGKey(s), cfg.td3, trainer.OBS_DIM, trainer.ACT_DIM) for s in range(3)])
-    buffers = stack([buffer(n) for n in (40, 20, 64)])
-    hps = stack([trainer.make_hparams(cfg)] * 3)
-    keys = jnp.stack([jax.random.PRNGKey(10 + k) for k in range(3)])
-    nan = jnp.full(3, jnp.nan, jnp.float32)
-    losses = dict(critic_loss=nan, actor_loss=nan, q_mean=nan)
-    got = jax.jit(lambda *a: trainer._learn(cfg, *a))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
-
-    def own_loop(agent, buffer, hp, n, key, loss):  # one agent's loop, unbatched (a single-agent run's)
-        step = lambda i, c: trainer.gradient_step(c[0], buffer, jax.random.fold_in(key, i), cfg, hp)
-        return jax.lax.fori_loop(0, n, step, (agent, loss))
-    own = jax.jit(own_loop)
+    own = jax.jit(_own_loop(cfg))
     for k, n in enumerate(counts):
         take = lambda tree: jax.tree.map(lambda x: x[k], tree)
         expected = own(take(agents), take(buffers), take(hps), n, keys[k], take(losses))
@@ -186,7 +184,8 @@ def test_sequential_agent_updates_make_each_agents_own_steps_unbatched():
     for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[1], agents)), jax.tree.leaves(jax.tree.map(lambda x: x[1], got[0]))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     vmapped = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, agent_updates="vmapped"))
-    batched = jax.jit(lambda *a: trainer._learn(vmapped, *a))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    *batched, ran = jax.jit(lambda *a: trainer._learn(vmapped, *a))(agents, buffers, hps, jnp.asarray(counts), keys, losses)
+    assert int(ran) == 5
     for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(got), strict=True):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="agent_updates must be 'vmapped' or 'sequential'"):

@@ -209,7 +209,8 @@ def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, h
            update_keys, losses, demos: Demonstrations | None = None):
     """Step 4 of an iteration: each agent's ``n_updates`` gradient steps (everything stacked on a
     leading axis A), its step i on a batch of its buffer with the key ``fold_in(update_key, i)``.
-    Returns (the agents' TD3 states, their last losses: ``losses`` where an agent made no step).
+    Returns (the agents' TD3 states, their last losses: ``losses`` where an agent made no step, the
+    steps the loop ran: in turn or alone every agent's own, vmapped the most due of any agent).
 
     One agent runs its loop without ``vmap``. For A agents, ``vmap`` of a loop whose trip count
     differs per agent is a loop whose every step selects each leaf of every agent's state by a
@@ -221,16 +222,18 @@ def _learn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, h
 
     if n_updates.shape[0] == 1:  # per_agent runs one agent as itself
         own_loop = lambda a, b, k, h, n, l: jax.lax.fori_loop(0, n, lambda i, c: step(c[0], b, k, h, i), (a, l))
-        return per_agent(own_loop, agents, buffers, update_keys, hps, n_updates, losses)
+        return (*per_agent(own_loop, agents, buffers, update_keys, hps, n_updates, losses),
+                jnp.sum(n_updates, dtype=jnp.int32))
     if cfg.train.agent_updates == "sequential":
-        return _learn_in_turn(cfg, agents, buffers, hps, n_updates, update_keys, losses, demos)
+        return (*_learn_in_turn(cfg, agents, buffers, hps, n_updates, update_keys, losses, demos),
+                jnp.sum(n_updates, dtype=jnp.int32))
     steps = jax.vmap(step, in_axes=(0, 0, 0, 0, None))
     everyone = lambda i, c: steps(c[0], buffers, update_keys, hps, i)
 
     def some(i, carry):
         return pool.select(i < n_updates, steps(carry[0], buffers, update_keys, hps, i), carry)
     carry = jax.lax.fori_loop(0, jnp.min(n_updates), everyone, (agents, losses))
-    return jax.lax.fori_loop(jnp.min(n_updates), jnp.max(n_updates), some, carry)
+    return (*jax.lax.fori_loop(jnp.min(n_updates), jnp.max(n_updates), some, carry), jnp.max(n_updates))
 
 
 def _learn_in_turn(cfg: RunConfig, agents: td3.TD3State, buffers: replay.ReplayBuffer, hps: Hparams, n_updates,
@@ -277,10 +280,7 @@ def _iteration(sim: Simulator, cfg: RunConfig, states: AgentState, hps: Hparams,
         states, sums, n_updates = per_agent(lambda s, h, sm, u: _harvest(sim, cfg, s, h, end, sm, u),
                                             states.replace(slots=slots), hps, sums, useful)
     with jax.named_scope("updates"):
-        agents, losses = _learn(cfg, states.agent, states.buffer, hps, n_updates, update_keys, sums["losses"], demos)
-    # the update steps the program ran (_learn): vmapped, as many steps of all agents as the agent with the most
-    # due; sequential, every agent's own
-    ran = jnp.sum(n_updates, dtype=jnp.int32) if cfg.train.agent_updates == "sequential" else jnp.max(n_updates)
+        agents, losses, ran = _learn(cfg, states.agent, states.buffer, hps, n_updates, update_keys, sums["losses"], demos)
     sums = dict(sums, losses=losses, update_steps=sums["update_steps"] + ran)
     if demos is not None:
         sums["demo_gap"] = per_agent(lambda a: demo_gap(a.actor_params, demos, cfg), agents)
