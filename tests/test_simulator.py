@@ -211,7 +211,11 @@ def test_solver_choice_reaches_the_mjx_model_only_and_the_accurate_settings_rese
     # the throughput bench's CG mode is the setting that replays the authors' jumps as the fast mode (BENCHMARKS.md)
     from conftest import load_bench
     from jumpjax.jump.config import FAST_SOLVER
-    assert load_bench("throughput").MODES["fast-cg"] == dict(FAST_SOLVER, solver="cg", solver_iterations=6, ls_iterations=3)
+    modes = load_bench("throughput").MODES
+    assert modes["fast-cg"] == dict(FAST_SOLVER, solver="cg", solver_iterations=6, ls_iterations=3)
+    # the comparison modes are the fast mode with 2 and 1 Newton iterations (the trained check of BENCHMARKS.md)
+    for n in (2, 1):
+        assert SimConfig(**modes[f"newton{n}"]) == SimConfig(**dict(FAST_SOLVER, solver_iterations=n))
 
 # MJX against MuJoCo C: the same MJCF, controller and episode logic, the same actions.
 #
