@@ -113,6 +113,11 @@ MODES = {  # name: SimConfig overrides
     # worse front RPE in the accurate engine (BENCHMARKS.md, "The step's candidates"): for comparison only
     "newton2": {"float64": False, "solver_iterations": 2, "ls_iterations": 1},
     "newton1": {"float64": False, "solver_iterations": 1, "ls_iterations": 1},
+    # MJX's Cholesky factorisations by the library (a LAPACK / cuSOLVER call each) instead of the
+    # default element-wise code (SimConfig.linalg): the A/B of that default
+    "fast-library": {**FAST_SOLVER, "linalg": "library"},
+    "fast-closed-library": {**FAST_SOLVER, "ik": "closed_form", "linalg": "library"},
+    "accurate-library": {"linalg": "library"},
 }
 
 

@@ -114,3 +114,12 @@ def load_bench(name):
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="session")
+def full_run(tmp_path_factory):
+    """The tiny preset's one-agent run straight through (144 episodes): what the resume, program-cache,
+    logging and multi-agent tests compare against."""
+    from tiny_runs import run_tiny
+
+    return run_tiny(tmp_path_factory.mktemp("runs"), "full")

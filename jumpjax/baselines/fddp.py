@@ -554,6 +554,8 @@ def replay_mjx(references, cfg: SimConfig = SimConfig(), params: SimParams = Sim
     import jax.numpy as jnp
     from mujoco import mjx
 
+    from jumpjax.jump import simulator
+
     if start not in REPLAY_STARTS:
         raise ValueError(f"start must be one of {REPLAY_STARTS}, got {start!r}")
     if cfg.float64 and not jax.config.jax_enable_x64:
@@ -600,7 +602,7 @@ def replay_mjx(references, cfg: SimConfig = SimConfig(), params: SimParams = Sim
         return d.replace(ctrl=tau, mocap_pos=mocap), apex | apex_now, done | finished, end
 
     control = jax.vmap(control, in_axes=(0, None, 0, 0, 0, 0, 0, 0, 0, 0))
-    step = jax.vmap(mjx.step, in_axes=(None, 0))
+    step = jax.vmap(simulator.mjx_step(cfg), in_axes=(None, 0))
 
     def not_finished(carry):
         return ~jnp.all(carry[3])

@@ -31,7 +31,7 @@ FAST_SOLVER = dict(float64=False, solver="newton", solver_iterations=3, ls_itera
 
 CHOICES = dict(solver=("newton", "cg"), ik=("numeric", "closed_form"), friction_cone=("elliptic", "pyramidal"),
                platform_anchor=("centre", "top"), start=("reference", "touching"),
-               liftoff_velocity=("base", "com"))
+               liftoff_velocity=("base", "com"), linalg=("unrolled", "library"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +47,10 @@ class SimConfig:
     # iteration (on a GPU one cuSOLVER call per Newton step: BENCHMARKS.md, "The chunk's profile on one H100").
     # An experiment for the fast mode, not validated for training
     solver: str = "newton"
+    # how MJX factorises its 6 x 6 mass matrix and Newton Hessian: "unrolled", element-wise arithmetic
+    # that XLA fuses (jumpjax.jump.small_linalg); "library", jax.scipy's cho_factor / cho_solve (a
+    # LAPACK or cuSOLVER call each; run directories recorded before the field load with it)
+    linalg: str = "unrolled"
     solver_iterations: int = 4  # MJX solver iterations (MuJoCo C keeps the MJCF's 100)
     ls_iterations: int = 4  # MJX line-search iterations
     float64: bool = True  # MJX in float64 (needs jax_enable_x64); float32 diverges on some jumps

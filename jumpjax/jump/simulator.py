@@ -18,7 +18,7 @@ import numpy as np
 from mujoco import mjx
 
 from jumpjax.robot import kinematics
-from jumpjax.jump import episode, perturbation as perturbation_mod
+from jumpjax.jump import episode, perturbation as perturbation_mod, small_linalg
 from jumpjax.jump.config import SimConfig, SimParams
 from jumpjax.jump.model import Monopod, load
 from jumpjax.jump.inputs import check_targets
@@ -87,8 +87,20 @@ def params_axis(params: SimParams):
 # steps the physics (a training chunk, an evaluation's rollout, the E2E env) traces MJX's Python
 # once per model structure and process and reuses the jaxpr, and its batched form, afterwards.
 # The call boundary changes the compiled program's round-off, not its arithmetic (BENCHMARKS.md,
-# "The test suite's traces and the initial state's compile").
-_mjx_step = jax.jit(mjx.step)
+# "The test suite's traces and the initial state's compile"). One per ``SimConfig.linalg``: MJX's
+# Cholesky factorisations and solves by the library, or unrolled into fusible arithmetic.
+def _mjx_step_unrolled(model, data):
+    with small_linalg.mjx_linalg():
+        return mjx.step(model, data)
+
+
+_MJX_STEP = {"unrolled": jax.jit(_mjx_step_unrolled), "library": jax.jit(mjx.step)}
+
+
+def mjx_step(cfg: SimConfig):
+    """``mjx.step(model, data)``, jitted, with ``cfg.linalg``'s factorisations: the physics step of
+    every MJX program here (the jump core, the E2E env through it, the FDDP replay)."""
+    return _MJX_STEP[cfg.linalg]
 
 
 class Simulator:
@@ -168,7 +180,7 @@ class Simulator:
             data = self.data0.replace(qpos=p.qpos, qvel=p.qvel, qacc_warmstart=p.qacc_warmstart, mocap_pos=mocap_pos,
                                       time=p.time, ctrl=ctrl.astype(p.qpos.dtype))
             model = self.model if perturbation is None else self.perturbed_model(perturbation)
-            new = _mjx_step(model, data)
+            new = mjx_step(self.cfg)(model, data)
             return Physics(*(x.astype(old.dtype) for x, old in zip(
                 (new.qpos, new.qvel, new.qacc_warmstart, new.qfrc_constraint, new.mocap_pos, new.time), p)))
 

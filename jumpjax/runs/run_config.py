@@ -383,6 +383,8 @@ def from_dict(data: dict) -> RunConfig:
         if not isinstance(section, dict):
             raise ValueError(f"config has no section {attr!r}")
         known = {f.name for f in dataclasses.fields(cls)}
+        if attr == "sim" and "linalg" not in section:  # runs recorded before MJX's linear algebra was unrolled
+            section = dict(section, linalg="library")
         if attr == "td3":  # runs recorded before the task's sizes left TD3Config
             section = {k: v for k, v in section.items() if (k, v) not in (("obs_dim", 6), ("act_dim", 5))}
         unknown = set(section) - known
