@@ -110,3 +110,21 @@ def test_the_throughput_bench_has_the_library_as_the_ab_of_each_mode():
         assert SimConfig(**modes[f"{name}-library"]) == SimConfig(**dict(modes[name], linalg="library")), name
         assert SimConfig(**modes[name]).linalg == "unrolled"
     assert SimConfig(**modes["fast"]) == SimConfig(**FAST_SOLVER)
+
+
+def test_the_paired_pool_bench_differences_its_two_rounds_and_refuses_one_mode(monkeypatch, capsys):
+    """bench/pool_ab.py: useful steps per second between the 3 B and 8 B rounds (the common ramp-up
+    removed), from each program's own count; fewer than two modes, or an unknown one, is refused."""
+    from conftest import load_bench
+
+    ab = load_bench("pool_ab")
+    clock = iter([10.0, 11.0, 20.0, 23.0])  # round 3 takes 1 s, round 8 takes 3 s
+    monkeypatch.setattr(ab.time, "perf_counter", lambda: next(clock))
+    programs = [(lambda *a, n=n: (None, None, jnp.int32(n), None, None), ()) for n in (100, 500)]
+    assert ab.steady_useful_steps_per_s(programs) == pytest.approx((500 - 100) / (3.0 - 1.0))
+    for modes in ("fast", "fast,warp"):
+        monkeypatch.setattr("sys.argv", ["pool_ab.py", "--modes", modes])
+        with pytest.raises(SystemExit) as exit_:
+            ab.main()
+        assert exit_.value.code == 2
+        assert "give two or more modes" in capsys.readouterr().err
