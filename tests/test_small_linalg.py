@@ -99,6 +99,12 @@ def test_linalg_is_a_checked_choice_and_older_run_directories_keep_the_library()
     del data["sim"]["linalg"]
     assert run_config.from_dict(data).sim.linalg == "library"
     assert run_config.make_config("tiny", ["sim.linalg=library"]).sim.linalg == "library"
+    from jumpjax.e2e import config as e2e_config  # the E2E baseline's run directories too
+
+    data = e2e_config.to_dict(e2e_config.make_config())
+    assert e2e_config.from_dict(data).sim.linalg == "unrolled"
+    del data["sim"]["linalg"]
+    assert e2e_config.from_dict(data).sim.linalg == "library"
 
 
 def test_the_throughput_bench_has_the_library_as_the_ab_of_each_mode():

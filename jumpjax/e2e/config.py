@@ -269,6 +269,8 @@ def from_dict(data: dict) -> E2EConfig:
         unknown = set(section) - {g.name for g in dataclasses.fields(default)}
         if unknown:
             raise ValueError(f"E2E config section {f.name!r} has unknown fields {sorted(unknown)}")
+        if f.name == "sim" and "linalg" not in section:  # runs recorded before MJX's linear algebra was unrolled
+            section = dict(section, linalg="library")
         parts[f.name] = _replace(default, {k: tuples(v) for k, v in section.items()})
     return E2EConfig(**parts)
 

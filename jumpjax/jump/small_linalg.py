@@ -6,12 +6,13 @@ jumps these lower to library calls (cuSOLVER / cuBLAS on a GPU, LAPACK on the CP
 fuse with the arithmetic around them: on a GPU each is a kernel launch of its own, and the
 Newton steps dominate the physics step (BENCHMARKS.md, "The chunk's profile on one H100").
 
-Here the same factorisation is written out entry by entry for a static size n <= ``MAX_N``
-(the Cholesky-Banachiewicz order, the one LAPACK's unblocked ``potf2`` follows), so XLA fuses it
-with its neighbours. ``mjx_linalg`` swaps these in while MJX's Python is traced. The factor has
-the layout ``jax.scipy.linalg.cho_factor`` returns (the chosen triangle, zeros in the other),
-so MJX's ``Data.qLD`` keeps its meaning. The round-off differs from the library's in the last
-bits, as one library's from another's.
+Here the same factorisation is written out entry by entry for a static size n <= ``MAX_N``,
+L_ij = (a_ij - sum_{k<j} L_ik L_jk) / L_jj row by row, so XLA fuses it with its neighbours. It
+reads the lower triangle: the matrix is taken to be symmetric, as MJX's are (it symmetrises its
+Hessian first). ``mjx_linalg`` swaps these in while MJX's Python is traced. The factor has the
+layout ``jax.scipy.linalg.cho_factor`` returns (the chosen triangle, zeros in the other), so
+MJX's ``Data.qLD`` keeps its meaning. The round-off differs from the library's in the last bits,
+as one library's from another's.
 """
 
 from __future__ import annotations
