@@ -15,7 +15,7 @@ import math
 from typing import Any, NamedTuple
 
 from jumpjax.agents.td3 import TD3Config, TD3Hparams
-from jumpjax.jump.config import FAST_SOLVER, SimConfig, SimParams
+from jumpjax.jump.config import FAST_SOLVER, SimConfig, SimParams, as_recorded
 from jumpjax.runs.run_config import _parse_value, _replace, _split_override
 
 ALGOS = ("td3", "ppo")
@@ -269,8 +269,8 @@ def from_dict(data: dict) -> E2EConfig:
         unknown = set(section) - {g.name for g in dataclasses.fields(default)}
         if unknown:
             raise ValueError(f"E2E config section {f.name!r} has unknown fields {sorted(unknown)}")
-        if f.name == "sim" and "linalg" not in section:  # runs recorded before MJX's linear algebra was unrolled
-            section = dict(section, linalg="library")
+        if f.name == "sim":  # fields a run recorded before them lacks
+            section = as_recorded(section)
         parts[f.name] = _replace(default, {k: tuples(v) for k, v in section.items()})
     return E2EConfig(**parts)
 

@@ -29,6 +29,16 @@ PAPER_PLATFORM = (0.05, 0.05, 0.01)  # the paper's 5 cm platform (the code's is 
 ACCURATE_SOLVER = dict(float64=True, solver="newton", solver_iterations=4, ls_iterations=4)
 FAST_SOLVER = dict(float64=False, solver="newton", solver_iterations=3, ls_iterations=1)
 
+# Fields added after run directories were first recorded, with the value that reproduces how those
+# runs ran: a saved ``sim`` section without them loads with these (run_config / e2e config ``from_dict``).
+RECORDED_BEFORE = dict(linalg="library")
+
+
+def as_recorded(section: dict) -> dict:
+    """A saved ``sim`` section, with ``RECORDED_BEFORE``'s value for each field it predates."""
+    return {**RECORDED_BEFORE, **section}
+
+
 CHOICES = dict(solver=("newton", "cg"), ik=("numeric", "closed_form"), friction_cone=("elliptic", "pyramidal"),
                platform_anchor=("centre", "top"), start=("reference", "touching"),
                liftoff_velocity=("base", "com"), linalg=("unrolled", "library"))

@@ -18,7 +18,7 @@ from typing import Any
 
 from flax import struct
 
-from jumpjax.jump.config import FAST_SOLVER, SimConfig, SimParams
+from jumpjax.jump.config import FAST_SOLVER, SimConfig, SimParams, as_recorded
 from jumpjax.agents.td3 import TD3Config, TD3Hparams
 
 MILESTONES = (12_000, 25_000, 50_000, 75_000, 100_000)  # the paper's tested checkpoints
@@ -383,8 +383,8 @@ def from_dict(data: dict) -> RunConfig:
         if not isinstance(section, dict):
             raise ValueError(f"config has no section {attr!r}")
         known = {f.name for f in dataclasses.fields(cls)}
-        if attr == "sim" and "linalg" not in section:  # runs recorded before MJX's linear algebra was unrolled
-            section = dict(section, linalg="library")
+        if attr == "sim":  # fields a run recorded before them lacks
+            section = as_recorded(section)
         if attr == "td3":  # runs recorded before the task's sizes left TD3Config
             section = {k: v for k, v in section.items() if (k, v) not in (("obs_dim", 6), ("act_dim", 5))}
         unknown = set(section) - known
