@@ -38,7 +38,7 @@ def test_not_positive_definite_gives_nan_and_large_systems_keep_the_library():
     bad = jnp.array([[1.0, 2.0], [2.0, 1.0]])  # eigenvalues 3 and -1
     assert np.isnan(np.asarray(small_linalg.cho_factor(bad)[0])).any()
     big = _spd(np.random.default_rng(0), small_linalg.MAX_N + 1)
-    ours, lib = small_linalg.cho_factor(big), small_linalg._library[0](big)
+    ours, lib = small_linalg.cho_factor(big), small_linalg._library_cho_factor(big)
     np.testing.assert_array_equal(ours[0], lib[0])
     assert "cholesky" in str(jax.make_jaxpr(lambda m: small_linalg.cho_factor(m)[0])(big))
 
@@ -55,8 +55,6 @@ def test_the_swap_holds_inside_its_block_only():
         with small_linalg.mjx_linalg():
             raise RuntimeError("a failed trace")
     assert (jax.scipy.linalg.cho_factor, jax.scipy.linalg.cho_solve) == library
-    with small_linalg.mjx_linalg(enabled=False):
-        assert jax.scipy.linalg.cho_factor is library[0]
     # another thread waits for the block: it never sees (nor restores) a half-made swap
     seen, inside = [], threading.Event()
 
@@ -125,8 +123,8 @@ def test_the_paired_pool_bench_differences_its_two_rounds_and_refuses_one_mode(m
 
     ab = load_bench("pool_ab")
     clock = iter([10.0, 11.0, 20.0, 23.0])  # round 3 takes 1 s, round 8 takes 3 s
-    monkeypatch.setattr(ab.time, "perf_counter", lambda: next(clock))
-    programs = [(lambda *a, n=n: (None, None, jnp.int32(n), None, None), ()) for n in (100, 500)]
+    monkeypatch.setattr(ab.throughput.time, "perf_counter", lambda: next(clock))
+    programs = [(lambda *a, n=n: (None, None, jnp.int32(n), jnp.int32(n), jnp.int32(n // 5)), (), 0.0) for n in (100, 500)]
     assert ab.steady_useful_steps_per_s(programs) == pytest.approx((500 - 100) / (3.0 - 1.0))
     for modes in ("fast", "fast,warp"):
         monkeypatch.setattr("sys.argv", ["pool_ab.py", "--modes", modes])

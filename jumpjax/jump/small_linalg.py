@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 MAX_N = 8  # larger systems keep the library's factorisation (the unrolled code grows as n^3)
 
-_library = (jax.scipy.linalg.cho_factor, jax.scipy.linalg.cho_solve)
+_library_cho_factor, _library_cho_solve = jax.scipy.linalg.cho_factor, jax.scipy.linalg.cho_solve
 _lock = threading.RLock()
 
 
@@ -42,11 +42,12 @@ def _lower_factor(a):
     return low
 
 
-def _assemble(low, n, lower, like):
+def _assemble(low, lower, like):
+    """The factor as a matrix: L (zeros above) if ``lower``, else its transpose (zeros below)."""
     zero = jnp.zeros_like(like[..., 0, 0])
-    rows = [[(low[i][j] if j <= i else zero) if lower else (low[j][i] if i <= j else zero) for j in range(n)]
-            for i in range(n)]
-    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+    rows = [[low[i][j] if j <= i else zero for j in range(len(low))] for i in range(len(low))]
+    factor = jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+    return factor if lower else jnp.swapaxes(factor, -1, -2)
 
 
 def cho_factor(a, lower=False, overwrite_a=False, check_finite=True):
@@ -56,8 +57,8 @@ def cho_factor(a, lower=False, overwrite_a=False, check_finite=True):
     a = jnp.asarray(a)
     n = a.shape[-1]
     if a.ndim < 2 or a.shape[-2] != n or n > MAX_N or not jnp.issubdtype(a.dtype, jnp.floating):
-        return _library[0](a, lower=lower, overwrite_a=overwrite_a, check_finite=check_finite)
-    return _assemble(_lower_factor(a), n, lower, a), lower
+        return _library_cho_factor(a, lower=lower, overwrite_a=overwrite_a, check_finite=check_finite)
+    return _assemble(_lower_factor(a), lower, a), lower
 
 
 def cho_solve(c_and_lower, b, overwrite_b=False, check_finite=True):
@@ -67,7 +68,7 @@ def cho_solve(c_and_lower, b, overwrite_b=False, check_finite=True):
     c, b = jnp.asarray(c), jnp.asarray(b)
     n = c.shape[-1]
     if c.ndim != 2 or n > MAX_N or b.ndim not in (1, 2) or b.shape[0] != n:
-        return _library[1]((c, lower), b, overwrite_b=overwrite_b, check_finite=check_finite)
+        return _library_cho_solve((c, lower), b, overwrite_b=overwrite_b, check_finite=check_finite)
     low = (lambda i, j: c[i, j]) if lower else (lambda i, j: c[j, i])
     y = [None] * n
     for i in range(n):  # L y = b
@@ -85,13 +86,10 @@ def cho_solve(c_and_lower, b, overwrite_b=False, check_finite=True):
 
 
 @contextlib.contextmanager
-def mjx_linalg(enabled: bool = True):
+def mjx_linalg():
     """Within the block, ``jax.scipy.linalg.cho_factor`` / ``cho_solve`` are this module's: wrap
     the trace of an MJX function in it. One thread at a time (a lock), so that a concurrent trace
     never restores the swap halfway; the library's functions come back on exit."""
-    if not enabled:
-        yield
-        return
     with _lock:
         linalg = jax.scipy.linalg
         saved = (linalg.cho_factor, linalg.cho_solve)
