@@ -15,52 +15,18 @@ import argparse
 import json
 import statistics
 import sys
-import time
-
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-import throughput  # noqa: E402
+import throughput  # noqa: E402  (it turns on 64-bit JAX, as the accurate modes need)
 
-from jumpjax import SimConfig, SimParams, Simulator  # noqa: E402
-from jumpjax.jump import pool  # noqa: E402
-
-ROUNDS = (3, 8)
-
-
-def compiled_pool(cfg, slots, steps):
-    """Per round r: (compiled collect, its inputs), for ``throughput.bench_pool``'s two runs."""
-    sim, params = Simulator(cfg), SimParams.default()
-    fn = jax.jit(lambda t, a, stop: pool.collect(sim, params, t, a, slots, steps, stop))
-    out = []
-    for r in ROUNDS:
-        targets, actions = throughput.inputs(r * slots, seed=r)
-        stop = np.int32((r - 2) * slots)
-        compiled = fn.lower(targets, actions, stop).compile()
-        jax.block_until_ready(compiled(targets, actions, stop))  # a first run, not timed
-        out.append((compiled, (targets, actions, stop)))
-    return out
+from jumpjax import SimConfig  # noqa: E402
 
 
 def steady_useful_steps_per_s(programs):
-    """Useful physics steps per second between the two rounds (the common ramp-up removed)."""
-    runs = []
-    for compiled, args in programs:
-        t = time.perf_counter()
-        _, _, useful, _, _ = jax.block_until_ready(compiled(*args))
-        runs.append((time.perf_counter() - t, int(useful)))
-    (t3, u3), (t8, u8) = runs
-    return (u8 - u3) / (t8 - t3)
-
-
-def versions():
-    return dict(jax=jax.__version__, mujoco=mujoco.__version__, backend=jax.default_backend(),
-                device_kind=jax.devices()[0].device_kind)
+    """Useful physics steps per second between ``throughput.pool_programs``' two rounds, each timed
+    once now (the common ramp-up removed)."""
+    short, long = (throughput.timed_round(p) for p in programs)
+    return (long["useful"] - short["useful"]) / (long["seconds"] - short["seconds"])
 
 
 def main():
@@ -75,8 +41,8 @@ def main():
     if unknown or len(modes) < 2:
         parser.error(f"give two or more modes of {sorted(throughput.MODES)}; unknown: {unknown}")
     slots, steps = (int(x) for x in args.pool.split(":"))
-    print(json.dumps(versions()), flush=True)
-    programs = {m: compiled_pool(SimConfig(**throughput.MODES[m]), slots, steps) for m in modes}
+    print(json.dumps(throughput.header()), flush=True)
+    programs = {m: throughput.pool_programs(SimConfig(**throughput.MODES[m]), slots, steps) for m in modes}
     rates = {m: [] for m in modes}
     for i in range(args.repeats):
         for m in modes:
@@ -85,7 +51,7 @@ def main():
     base = modes[0]
     print(f"\npool B {slots} K {steps}, {args.repeats} repeats in turn; useful M steps/s, median (min-max); "
           f"ratio to {base} per repeat, median (min-max)")
-    result = dict(versions=versions(), slots=slots, pool_steps=steps, repeats=args.repeats, modes={})
+    result = dict(header=throughput.header(), slots=slots, pool_steps=steps, repeats=args.repeats, modes={})
     for m in modes:
         ratios = [a / b for a, b in zip(rates[m], rates[base])]
         print(f"{m:<22} {statistics.median(rates[m]) / 1e6:.4f} ({min(rates[m]) / 1e6:.4f}-{max(rates[m]) / 1e6:.4f})   "

@@ -121,14 +121,14 @@ MODES = {  # name: SimConfig overrides
 }
 
 
-def bench_pool(cfg, slots, steps, rounds=(3, 8)):
-    """The pool at steady state: two runs of ``pool.collect`` over r * B jumps, each stopped
-    once (r - 2) * B are harvested, so no slot ever empties (no final drain); their difference
-    removes the common ramp-up."""
+def pool_programs(cfg, slots, steps, rounds=(3, 8)):
+    """The steady-state measurement's programs: per round r, ``pool.collect`` over r * B jumps,
+    stopped once (r - 2) * B are harvested (so no slot ever empties), compiled and run once
+    untimed. Returns [(compiled, its inputs, compile seconds)] in the order of ``rounds``."""
     sim = Simulator(cfg)
     params = SimParams.default()
     fn = jax.jit(lambda t, a, stop: pool.collect(sim, params, t, a, slots, steps, stop))
-    runs = []
+    programs = []
     for r in rounds:
         targets, actions = inputs(r * slots, seed=r)
         t = time.perf_counter()
@@ -136,10 +136,30 @@ def bench_pool(cfg, slots, steps, rounds=(3, 8)):
         compiled = fn.lower(targets, actions, stop).compile()
         compile_s = time.perf_counter() - t
         jax.block_until_ready(compiled(targets, actions, stop))
-        t = time.perf_counter()
-        _, iterations, useful, computed, harvested = jax.block_until_ready(compiled(targets, actions, stop))
-        runs.append(dict(seconds=time.perf_counter() - t, jumps=int(harvested), useful=int(useful),
-                         computed=int(computed), compile_s=compile_s))
+        programs.append((compiled, (targets, actions, stop), compile_s))
+    return programs
+
+
+def timed_round(program) -> dict:
+    """One timed run of a ``pool_programs`` entry: seconds, jumps harvested, useful and computed steps."""
+    compiled, args, compile_s = program
+    t = time.perf_counter()
+    _, iterations, useful, computed, harvested = jax.block_until_ready(compiled(*args))
+    return dict(seconds=time.perf_counter() - t, jumps=int(harvested), useful=int(useful), computed=int(computed),
+                compile_s=compile_s)
+
+
+def header() -> dict:
+    """The versions, devices and flags a benchmark prints first."""
+    return dict(jax=jax.__version__, mujoco=mujoco.__version__, backend=jax.default_backend(),
+                devices=[str(d) for d in jax.devices()], device_kind=jax.devices()[0].device_kind,
+                xla_flags=os.environ.get("XLA_FLAGS", ""), cpu_count=os.cpu_count())
+
+
+def bench_pool(cfg, slots, steps, rounds=(3, 8)):
+    """The pool at steady state: two runs of ``pool.collect`` over r * B jumps (``pool_programs``);
+    their difference removes the common ramp-up."""
+    runs = [timed_round(p) for p in pool_programs(cfg, slots, steps, rounds)]
     a, b = runs
     dt = b["seconds"] - a["seconds"]
     row = dict(slots=slots, pool_steps=steps, seconds=dt, jumps_per_s=(b["jumps"] - a["jumps"]) / dt,
@@ -168,12 +188,9 @@ def main():
     if args.host_devices:
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                    f" --xla_force_host_platform_device_count={args.host_devices}").strip()
-    header = dict(jax=jax.__version__, mujoco=mujoco.__version__, backend=jax.default_backend(),
-                  devices=[str(d) for d in jax.devices()],
-                  device_kind=jax.devices()[0].device_kind)
-    header.update(xla_flags=os.environ.get("XLA_FLAGS", ""), cpu_count=os.cpu_count())
-    print(json.dumps(header), flush=True)
-    results = dict(header=header, args=vars(args), mjx=[], pool=[])
+    info = header()
+    print(json.dumps(info), flush=True)
+    results = dict(header=info, args=vars(args), mjx=[], pool=[])
 
     def save():
         if args.out:
