@@ -37,10 +37,13 @@ def test_factor_and_solve_match_numpy_batched(n, lower):
 def test_not_positive_definite_gives_nan_and_large_systems_keep_the_library():
     bad = jnp.array([[1.0, 2.0], [2.0, 1.0]])  # eigenvalues 3 and -1
     assert np.isnan(np.asarray(small_linalg.cho_factor(bad)[0])).any()
-    big = _spd(np.random.default_rng(0), small_linalg.MAX_N + 1)
+    big = _spd(np.random.default_rng(0), 9)  # MAX_N is 8
     ours, lib = small_linalg.cho_factor(big), small_linalg._library_cho_factor(big)
     np.testing.assert_array_equal(ours[0], lib[0])
     assert "cholesky" in str(jax.make_jaxpr(lambda m: small_linalg.cho_factor(m)[0])(big))
+    # up to 8 x 8 (MJX's 6 x 6 with room) the factorisation is element-wise
+    eight = _spd(np.random.default_rng(1), 8)
+    assert "cholesky" not in str(jax.make_jaxpr(lambda m: small_linalg.cho_factor(m)[0])(eight))
 
 
 def test_the_swap_holds_inside_its_block_only():
