@@ -491,8 +491,9 @@ def test_quick_preset_learns_over_the_random_policy_with_layernorm_and_its_sched
     """A real learning signal at CI size, on the README's ``quick`` preset (the cpu_study statics with
     best's learning settings) shrunk by LEARN_OVERRIDES: after 1,500 episodes the deterministic policy
     earns, on 120 held-out training-cylinder targets (the run's own evaluation), more than three times
-    the mean reward of the 500 uniform-random warm-up jumps that the buffer holds (measured: 98.3
-    against 16.7, 5.9 times). The same run trains with
+    the mean reward of the 500 uniform-random warm-up jumps that the buffer holds (measured: 146.8
+    against 16.7, 8.8 times, with the unrolled Cholesky; 98.3, 5.9 times, with the library's; at 1,000
+    episodes 4.5 times, and with a 250-episode warm-up 1.6 times). The same run trains with
     one update per learned episode and finite losses, its critic carries LayerNorm scale and bias that
     training moved from their init (1, 0), the actor none, and the run records best's schedule
     rescaled to its own 1,000 learned episodes. (One program for both checks: LayerNorm is static.)"""
