@@ -154,7 +154,9 @@ LOG_SUMS = ("reward", "landing", "distance", "rpe", "feasible", "touchdown", "ab
 def _refill(sim: Simulator, cfg: RunConfig, state: AgentState, hp: Hparams):
     """Step 1 of an iteration, for one agent: restart the free slots. Episode j may start during
     the warm-up (j < random_episodes) or once the warm-up has been harvested, so that the first
-    learned action comes from an updated actor. Returns (state, the iteration's update key)."""
+    update's buffer holds the whole warm-up, as the reference's does (its episodes run one after
+    another). The first learned actions still come from the untrained actor: no update is due
+    before a learned episode is harvested. Returns (state, the iteration's update key)."""
     tc = cfg.train
     key, act_key, update_key = jax.random.split(state.key, 3)
     c0 = jnp.asarray(cfg.sim.c0, dtype=jnp.result_type(float))
