@@ -24,9 +24,8 @@ from jumpjax import SimConfig  # noqa: E402
 
 def steady_useful_steps_per_s(programs):
     """Useful physics steps per second between ``throughput.pool_programs``' two rounds, each timed
-    once now (the common ramp-up removed)."""
-    short, long = (throughput.timed_round(p) for p in programs)
-    return (long["useful"] - short["useful"]) / (long["seconds"] - short["seconds"])
+    once now (``throughput.steady_rates``: the common ramp-up removed)."""
+    return throughput.steady_rates(*(throughput.timed_round(p) for p in programs))["useful_steps_per_s"]
 
 
 def main():

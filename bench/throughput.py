@@ -156,16 +156,22 @@ def header() -> dict:
                 xla_flags=os.environ.get("XLA_FLAGS", ""), cpu_count=os.cpu_count())
 
 
+def steady_rates(short: dict, long: dict) -> dict:
+    """The steady state between two ``timed_round``s of ``pool_programs`` (the shorter first): their
+    difference removes the common ramp-up. Seconds, jumps and useful / computed steps per second,
+    and useful / computed."""
+    dt = long["seconds"] - short["seconds"]
+    useful, computed = long["useful"] - short["useful"], long["computed"] - short["computed"]
+    return dict(seconds=dt, jumps_per_s=(long["jumps"] - short["jumps"]) / dt, useful_steps_per_s=useful / dt,
+                computed_steps_per_s=computed / dt, useful_fraction=useful / computed)
+
+
 def bench_pool(cfg, slots, steps, rounds=(3, 8)):
-    """The pool at steady state: two runs of ``pool.collect`` over r * B jumps (``pool_programs``);
-    their difference removes the common ramp-up."""
+    """The pool at steady state: two runs of ``pool.collect`` over r * B jumps (``pool_programs``),
+    differenced (``steady_rates``)."""
     runs = [timed_round(p) for p in pool_programs(cfg, slots, steps, rounds)]
     a, b = runs
-    dt = b["seconds"] - a["seconds"]
-    row = dict(slots=slots, pool_steps=steps, seconds=dt, jumps_per_s=(b["jumps"] - a["jumps"]) / dt,
-               useful_steps_per_s=(b["useful"] - a["useful"]) / dt, computed_steps_per_s=(b["computed"] - a["computed"]) / dt,
-               useful_fraction=(b["useful"] - a["useful"]) / (b["computed"] - a["computed"]), compile_s=a["compile_s"],
-               runs=runs)
+    row = dict(slots=slots, pool_steps=steps, **steady_rates(a, b), compile_s=a["compile_s"], runs=runs)
     print(f"pool B {slots:>6} K {steps:>3}: {row['jumps_per_s']:9.0f} jumps/s  {row['useful_steps_per_s'] / 1e6:7.3f} M useful"
           f" / {row['computed_steps_per_s'] / 1e6:7.3f} M computed steps/s (useful {row['useful_fraction']:.2f}; "
           f"compile {a['compile_s']:.1f} s)", flush=True)

@@ -129,6 +129,11 @@ def test_the_paired_pool_bench_differences_its_two_rounds_and_refuses_one_mode(m
     monkeypatch.setattr(ab.throughput.time, "perf_counter", lambda: next(clock))
     programs = [(lambda *a, n=n: (None, None, jnp.int32(n), jnp.int32(n), jnp.int32(n // 5)), (), 0.0) for n in (100, 500)]
     assert ab.steady_useful_steps_per_s(programs) == pytest.approx((500 - 100) / (3.0 - 1.0))
+    # throughput.py's rows difference the same two rounds: every rate, and useful over computed
+    rates = ab.throughput.steady_rates(dict(seconds=1.0, jumps=20, useful=90, computed=100),
+                                       dict(seconds=3.0, jumps=100, useful=450, computed=500))
+    assert rates == pytest.approx(dict(seconds=2.0, jumps_per_s=40.0, useful_steps_per_s=180.0,
+                                       computed_steps_per_s=200.0, useful_fraction=0.9))
     for modes in ("fast", "fast,warp"):
         monkeypatch.setattr("sys.argv", ["pool_ab.py", "--modes", modes])
         with pytest.raises(SystemExit) as exit_:
